@@ -1,0 +1,123 @@
+"""Run cache, atomic result files, paper comparison and claims."""
+
+import json
+import math
+import os
+
+import pandas as pd
+import pytest
+
+from vlnrepro.experiments import (
+    Claim,
+    RunCache,
+    all_of,
+    compare,
+    evaluate,
+    greater,
+    less,
+    load_results,
+    paper_facts,
+    paper_table,
+    record_claims,
+    record_figures,
+    spec_hash,
+    write_table,
+)
+from vlnrepro.io_utils import DataError, atomic_write_text, read_json
+
+
+def test_spec_hash_is_stable_and_order_independent():
+    a = {"model": "cma", "lr": 1e-4, "layers": [1, 2], "nested": {"x": 1, "y": 2}}
+    b = {"nested": {"y": 2, "x": 1}, "layers": (1, 2), "lr": 1e-4, "model": "cma"}
+    assert spec_hash(a) == spec_hash(b)
+    assert spec_hash(a) != spec_hash({**a, "lr": 2e-4})
+    assert spec_hash({"a": 1}) == "015abd7f5cc57a2d"  # stable across processes and versions
+
+
+def test_run_cache_runs_once_and_resumes(tmp_path):
+    cache = RunCache(tmp_path)
+    spec = {"row": 4, "table": 1}
+    calls = []
+
+    def run(run_dir):
+        calls.append(run_dir)
+        assert run_dir.exists()
+        return {"SR": 0.5}
+
+    assert cache.get_or_run(spec, run) == {"SR": 0.5}
+    assert cache.get_or_run({"table": 1, "row": 4}, run) == {"SR": 0.5}
+    assert len(calls) == 1 and cache.has(spec)
+
+    # a run killed mid-way leaves its checkpoint but no result: the rerun resumes from the checkpoint
+    spec2 = {"row": 5}
+    (cache.run_dir(spec2)).mkdir(parents=True)
+    (cache.run_dir(spec2) / "ckpt.txt").write_text("epoch 3")
+    resumed = cache.get_or_run(spec2, lambda d: {"resumed_from": (d / "ckpt.txt").read_text()})
+    assert resumed == {"resumed_from": "epoch 3"}
+
+
+def test_atomic_write_leaves_old_file_on_failure(tmp_path):
+    path = tmp_path / "r.json"
+    atomic_write_text(path, "old")
+
+    from vlnrepro.io_utils import atomic_write
+
+    def boom(tmp):
+        open(tmp, "w").write("partial")
+        raise RuntimeError("killed")
+
+    with pytest.raises(RuntimeError):
+        atomic_write(path, boom)
+    assert path.read_text() == "old"
+    assert [p.name for p in tmp_path.iterdir()] == ["r.json"]
+
+
+def test_figures_and_claims_merge_per_notebook(tmp_path):
+    record_figures(tmp_path, "nb_a", {"x": 1.0, "inf": math.inf})
+    record_figures(tmp_path, "nb_b", {"y": 2})
+    record_figures(tmp_path, "nb_a", {"x": 3.0})
+    figs = load_results(tmp_path, "figures.json")
+    assert figs == {"nb_a": {"x": 3.0}, "nb_b": {"y": 2}}
+    rows = record_claims(tmp_path, "nb_a", [greater("a beats b", 2.0, 1.0), less("c below d", 3.0, 1.0)])
+    assert [r["held"] for r in rows] == [True, False]
+    assert json.loads((tmp_path / "claims.json").read_text())["nb_a"][1]["margin"] == -2.0
+
+
+def test_read_json_names_corrupt_file(tmp_path):
+    bad = tmp_path / "claims.json"
+    bad.write_text("{not json")
+    with pytest.raises(DataError, match="claims.json"):
+        read_json(bad)
+
+
+def test_write_table_csv_and_markdown(tmp_path):
+    df = pd.DataFrame({"model": ["a", "b"], "SR": [41.5, 39.25]})
+    csv_path, md_path = write_table(df, tmp_path, "t")
+    assert pd.read_csv(csv_path).equals(df)
+    md = md_path.read_text().splitlines()
+    assert md[0] == "| model | SR |" and md[2] == "| a | 41.50 |"
+
+
+def test_paper_tables_are_in_the_repo():
+    t3 = paper_table("table3")
+    assert list(t3["model"]) == ["Baseline (no Transformer)", "U-Net", "Ours (Transformer)"]
+    assert paper_facts()["mp3d_graph_nodes_90_envs"] == 10559
+    with pytest.raises(DataError, match="table99"):
+        paper_table("table99")
+
+
+def test_compare_side_by_side_with_delta():
+    ours = pd.DataFrame({"row": [1, 2], "SR": [40.0, 30.0]})
+    paper = pd.DataFrame({"row": [1, 2], "SR": [41.48, 46.31], "extra": [0, 0]})
+    out = compare(ours, paper, on="row", metrics=["SR"])
+    assert list(out.columns) == ["row", "SR ours", "SR paper", "SR Δ"]
+    assert out["SR Δ"].round(2).tolist() == [-1.48, -16.31]
+
+
+def test_claim_helpers():
+    c = all_of("both", [greater("x", 2, 1), greater("y", 1, 3)])
+    assert not c.held and c.margin == -2
+    assert all_of("ok", [greater("x", 2, 1)]).held
+    bad = evaluate({"broken": lambda: 1 / 0, "fine": lambda: greater("fine", 1, 0)})
+    assert [c.held for c in bad] == [False, True] and "ZeroDivisionError" in bad[0].detail
+    assert Claim("n", True, 0.1).verdict() == "held"

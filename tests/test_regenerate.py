@@ -1,0 +1,48 @@
+"""The papermill regeneration: runs notebooks, skips finished ones, reports the failing cell."""
+
+import nbformat
+import pytest
+
+from vlnrepro.experiments import regenerate
+
+
+def _notebook(path, body):
+    nb = nbformat.v4.new_notebook()
+    params = nbformat.v4.new_code_cell('profile = "smoke"\ndata_root = "../shared/data"\noutput_dir = "x"\nseed = 0')
+    params.metadata["tags"] = ["parameters"]
+    nb.cells = [params, nbformat.v4.new_code_cell(body)]
+    nb.metadata["kernelspec"] = {"name": "vlnrepro", "display_name": "vlnrepro", "language": "python"}
+    nbformat.write(nb, str(path))
+
+
+@pytest.mark.slow
+def test_reproduce_keeps_going_reports_failure_and_skips_up_to_date(tmp_path, monkeypatch):
+    nbdir = tmp_path / "notebooks"
+    nbdir.mkdir()
+    _notebook(nbdir / "01_ok.ipynb", "from pathlib import Path\nPath(output_dir, 'ran.txt').write_text(profile)")
+    _notebook(nbdir / "02_bad.ipynb", "x = 1\nraise ValueError('broken on purpose')")
+    _notebook(nbdir / "03_ok.ipynb", "print(seed)")
+    monkeypatch.setattr(regenerate, "NOTEBOOK_DIR", nbdir)
+    monkeypatch.setattr(regenerate, "library_hash", lambda: "fixed")  # others may edit sources meanwhile
+    monkeypatch.setattr(regenerate, "discover", lambda only=(), notebook_dir=nbdir: sorted(nbdir.glob("*.ipynb")))
+    res = regenerate.reproduce("smoke", output_root=tmp_path / "results")
+    assert [r.status for r in res] == ["ok", "failed", "ok"]
+    assert "ValueError" in res[1].error and "cell 2 of the executed copy" in res[1].error  # papermill inserts the injected-parameters cell
+    assert (tmp_path / "results" / "smoke" / "ran.txt").read_text() == "smoke"
+    assert (tmp_path / "results" / "smoke" / "notebooks" / "02_bad.ipynb").exists()
+    text = regenerate.report(res)
+    assert "1 notebook(s) FAILED" in text and "02_bad" in text
+    # rerun: finished notebooks are skipped, the failed one runs again
+    res2 = regenerate.reproduce("smoke", output_root=tmp_path / "results")
+    assert [r.status for r in res2] == ["skipped", "failed", "skipped"]
+    # a library change reruns everything
+    monkeypatch.setattr(regenerate, "library_hash", lambda: "changed")
+    res3 = regenerate.reproduce("smoke", only=["01"], output_root=tmp_path / "results")
+    assert [r.status for r in res3][0] == "ok"
+
+
+def test_discover_only_filters_by_prefix():
+    books = regenerate.discover(["00_metrics"])
+    assert [b.stem for b in books] == ["00_metrics_walkthrough"]
+    with pytest.raises(SystemExit, match="no notebook"):
+        regenerate.discover(["zz_nothing"])

@@ -1,0 +1,21 @@
+"""Experiments: run cache, paper numbers, side-by-side comparison, claims, figures.json / claims.json."""
+
+from vlnrepro.experiments.cache import RunCache, spec_hash
+from vlnrepro.experiments.claims import all_of, at_most, evaluate, greater, less, pairwise, summary
+from vlnrepro.experiments.paper import compare, paper_facts, paper_table, sync_paper_tables
+from vlnrepro.experiments.results import (
+    Claim,
+    claims_frame,
+    load_results,
+    record_claims,
+    record_figures,
+    save_figure,
+    to_markdown,
+    write_table,
+)
+
+__all__ = [
+    "Claim", "RunCache", "all_of", "at_most", "claims_frame", "compare", "evaluate", "greater", "less",
+    "load_results", "pairwise", "paper_facts", "paper_table", "record_claims", "record_figures", "save_figure",
+    "spec_hash", "summary", "sync_paper_tables", "to_markdown", "write_table",
+]

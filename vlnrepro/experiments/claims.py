@@ -1,0 +1,61 @@
+"""Named predicates over results tables -> Claim (held / not held + signed margin)."""
+
+from __future__ import annotations
+
+from typing import Callable, Iterable, Mapping, Sequence
+
+import numpy as np
+
+from vlnrepro.experiments.results import Claim
+
+Predicate = Callable[..., Claim]
+
+
+def greater(name: str, lhs: float, rhs: float, detail: str = "", tolerance: float = 0.0) -> Claim:
+    """Claim 'lhs > rhs' (held when lhs - rhs > -tolerance... strictly: lhs - rhs > tolerance)."""
+    margin = float(lhs) - float(rhs)
+    return Claim(name, bool(np.isfinite(margin) and margin > tolerance), margin, detail or f"{lhs:.3f} vs {rhs:.3f}")
+
+
+def less(name: str, lhs: float, rhs: float, detail: str = "", tolerance: float = 0.0) -> Claim:
+    """Claim 'lhs < rhs'; margin = rhs - lhs (positive when held)."""
+    margin = float(rhs) - float(lhs)
+    return Claim(name, bool(np.isfinite(margin) and margin > tolerance), margin, detail or f"{lhs:.3f} vs {rhs:.3f}")
+
+
+def at_most(name: str, lhs: float, rhs: float, detail: str = "") -> Claim:
+    """Claim 'lhs <= rhs'; margin = rhs - lhs."""
+    margin = float(rhs) - float(lhs)
+    return Claim(name, bool(np.isfinite(margin) and margin >= 0.0), margin, detail or f"{lhs:.3f} vs {rhs:.3f}")
+
+
+def all_of(name: str, claims: Sequence[Claim], detail: str = "") -> Claim:
+    """Claim that every sub-claim holds; margin = the smallest sub-margin."""
+    claims = list(claims)
+    if not claims:
+        raise ValueError(f"claim {name!r}: all_of needs at least one sub-claim")
+    margin = min(c.margin for c in claims)
+    parts = "; ".join(f"{c.name}: {c.verdict()} ({c.margin:+.3f})" for c in claims)
+    return Claim(name, all(c.held for c in claims), float(margin), detail or parts)
+
+
+def pairwise(name: str, lhs: Mapping[str, float], rhs: Mapping[str, float], op: Predicate = greater) -> Claim:
+    """Claim op(lhs[k], rhs[k]) for every shared key k (e.g. every step size)."""
+    keys = [k for k in lhs if k in rhs]
+    return all_of(name, [op(f"{name} [{k}]", lhs[k], rhs[k]) for k in keys])
+
+
+def evaluate(checks: Mapping[str, Callable[[], Claim]]) -> list[Claim]:
+    """Run named claim checks; a check that fails to compute is reported as not held, with the error."""
+    out = []
+    for name, check in checks.items():
+        try:
+            out.append(check())
+        except Exception as exc:  # a claim we cannot compute is a claim not shown to hold
+            out.append(Claim(name, False, float("nan"), f"could not be evaluated: {type(exc).__name__}: {exc}"))
+    return out
+
+
+def summary(claims: Iterable[Claim]) -> str:
+    """One line per claim for printing."""
+    return "\n".join(f"[{c.verdict():>8}] {c.name} (margin {c.margin:+.3f}) {c.detail}" for c in claims)

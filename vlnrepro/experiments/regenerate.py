@@ -1,0 +1,131 @@
+"""Regenerate every table and figure: run the parameterized notebooks with papermill, resumably."""
+
+from __future__ import annotations
+
+import hashlib
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+
+from tqdm import tqdm
+
+from vlnrepro.config import CONFIG_DIR, load_profile
+from vlnrepro.experiments.paper import REPO_ROOT
+from vlnrepro.io_utils import atomic_write_json, read_json
+
+NOTEBOOK_DIR = REPO_ROOT / "notebooks"
+STATUS_FILE = "status.json"
+KERNEL = "vlnrepro"
+
+
+@dataclass(frozen=True)
+class NotebookResult:
+    """Outcome of one notebook run."""
+
+    name: str
+    status: str  # ok | failed | skipped (up to date)
+    seconds: float
+    error: str = ""
+
+
+def discover(only: Sequence[str] = (), notebook_dir: Path = NOTEBOOK_DIR) -> list[Path]:
+    """Notebooks in run order; `only` keeps those whose stem equals or starts with one of the names."""
+    books = sorted(p for p in notebook_dir.glob("*.ipynb") if not p.name.startswith("."))
+    if only:
+        books = [p for p in books if any(p.stem == n or p.stem.startswith(n) for n in only)]
+        if not books:
+            raise SystemExit(f"--only {' '.join(only)}: no notebook matches in {notebook_dir}")
+    return books
+
+
+def library_hash() -> str:
+    """Hash of the library's sources and profile files (any code change reruns the notebooks)."""
+    h = hashlib.sha256()
+    for src in sorted([*(REPO_ROOT / "vlnrepro").rglob("*.py"), *CONFIG_DIR.glob("*.yaml")]):
+        h.update(src.relative_to(REPO_ROOT).as_posix().encode())
+        h.update(src.read_bytes())
+    return h.hexdigest()[:20]
+
+
+def input_hash(notebook: Path, profile: str, data_root: str, seed: int, library: str) -> str:
+    """Hash of everything a notebook's outputs depend on: itself, profile, data root, seed, library."""
+    h = hashlib.sha256()
+    h.update(notebook.read_bytes())
+    h.update(f"{profile}|{data_root}|{seed}|{Path(data_root).exists()}|{library}".encode())
+    return h.hexdigest()[:20]
+
+
+def _failure_text(exc: BaseException) -> str:
+    """Which cell failed and why (papermill execution errors carry the cell index)."""
+    cell = getattr(exc, "exec_count", None)
+    index = getattr(exc, "cell_index", None)
+    ename, evalue = getattr(exc, "ename", type(exc).__name__), getattr(exc, "evalue", str(exc))
+    where = f"cell {index} of the executed copy (execution count {cell})" if index is not None else "before execution"
+    return f"{where}: {ename}: {str(evalue)[:500]}"
+
+
+def run_notebook(notebook: Path, out_dir: Path, profile: str, data_root: str, seed: int, timeout_s: int) -> None:
+    """Execute one notebook with papermill into out_dir/notebooks/ (cwd = repo root)."""
+    import papermill as pm
+
+    executed = out_dir / "notebooks" / notebook.name
+    executed.parent.mkdir(parents=True, exist_ok=True)
+    pm.execute_notebook(
+        str(notebook),
+        str(executed),
+        parameters={"profile": profile, "data_root": data_root, "output_dir": str(out_dir.relative_to(REPO_ROOT)) if out_dir.is_relative_to(REPO_ROOT) else str(out_dir), "seed": seed},
+        kernel_name=KERNEL,
+        cwd=str(REPO_ROOT),
+        execution_timeout=timeout_s,
+        progress_bar=False,
+        log_output=False,
+    )
+
+
+def reproduce(
+    profile: str,
+    only: Sequence[str] = (),
+    data_root: str = "../shared/data",
+    seed: int | None = None,
+    output_root: Path = REPO_ROOT / "results",
+    force: bool = False,
+) -> list[NotebookResult]:
+    """Run the notebooks of a profile; finished, unchanged notebooks are skipped; keeps going past failures."""
+    cfg = load_profile(profile)
+    seed = cfg.seed if seed is None else seed
+    out_dir = Path(output_root) / profile
+    out_dir.mkdir(parents=True, exist_ok=True)
+    status_path = out_dir / STATUS_FILE
+    status = read_json(status_path) if status_path.exists() else {}
+    results = []
+    books = discover(only)
+    library = library_hash()
+    bar = tqdm(books, desc=f"reproduce[{profile}]", unit="notebook")
+    for nb in bar:
+        bar.set_postfix_str(nb.stem)
+        key = input_hash(nb, profile, data_root, seed, library)
+        prev = status.get(nb.stem, {})
+        if not force and prev.get("status") == "ok" and prev.get("input_hash") == key:
+            results.append(NotebookResult(nb.stem, "skipped", 0.0))
+            continue
+        t0 = time.time()
+        try:
+            run_notebook(nb, out_dir, profile, data_root, seed, cfg.notebook_timeout_s)
+            res = NotebookResult(nb.stem, "ok", time.time() - t0)
+        except Exception as exc:  # keep going past a failing notebook, report it at the end
+            res = NotebookResult(nb.stem, "failed", time.time() - t0, _failure_text(exc))
+        results.append(res)
+        status[nb.stem] = {"status": res.status, "seconds": round(res.seconds, 1), "input_hash": key, "error": res.error}
+        atomic_write_json(status_path, status)
+    return results
+
+
+def report(results: Sequence[NotebookResult]) -> str:
+    """Printable summary of a regeneration."""
+    lines = [f"{r.name:<45} {r.status:<8} {r.seconds:8.1f} s" for r in results]
+    failed = [r for r in results if r.status == "failed"]
+    if failed:
+        lines.append(f"\n{len(failed)} notebook(s) FAILED:")
+        lines += [f"  {r.name}: {r.error}" for r in failed]
+    return "\n".join(lines)

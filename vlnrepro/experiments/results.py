@@ -1,0 +1,133 @@
+"""Result files of a profile: tables (CSV + Markdown), figures.json and claims.json, merged atomically."""
+
+from __future__ import annotations
+
+import fcntl
+import json
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any, Iterable, Iterator
+
+import numpy as np
+import pandas as pd
+
+from vlnrepro.io_utils import atomic_write_json, atomic_write_text, read_json
+
+FIGURES_FILE = "figures.json"
+CLAIMS_FILE = "claims.json"
+
+
+@dataclass(frozen=True)
+class Claim:
+    """One of the paper's claims checked on our results: held or not, with a signed margin."""
+
+    name: str
+    held: bool
+    margin: float
+    detail: str = ""
+
+    def verdict(self) -> str:
+        """'held' or 'NOT held'."""
+        return "held" if self.held else "NOT held"
+
+
+@contextmanager
+def _locked(path: Path) -> Iterator[None]:
+    """Exclusive inter-process lock on path.lock (one writer at a time)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path.with_name(path.name + ".lock"), "w") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+def _clean(value: Any) -> Any:
+    """JSON-friendly version of numpy / pandas values (NaN and inf kept as strings)."""
+    if isinstance(value, dict):
+        return {str(k): _clean(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_clean(v) for v in value]
+    if isinstance(value, (np.generic,)):
+        value = value.item()
+    if isinstance(value, float) and not np.isfinite(value):
+        return str(value)
+    return value
+
+
+def merge_json(path: str | Path, key: str, value: Any) -> dict[str, Any]:
+    """Set path[key] = value in a JSON object file, under a lock, written atomically; returns the whole object."""
+    path = Path(path)
+    with _locked(path):
+        data = read_json(path) if path.exists() else {}
+        data[key] = _clean(value)
+        atomic_write_json(path, dict(sorted(data.items())))
+    return data
+
+
+def record_figures(output_dir: str | Path, notebook: str, figures: dict[str, Any]) -> dict[str, Any]:
+    """Record a notebook's headline numbers under its own name in <output_dir>/figures.json."""
+    return merge_json(Path(output_dir) / FIGURES_FILE, notebook, figures)
+
+
+def record_claims(output_dir: str | Path, notebook: str, claims: Iterable[Claim]) -> list[dict[str, Any]]:
+    """Record a notebook's claim verdicts under its own name in <output_dir>/claims.json; returns them."""
+    rows = [asdict(c) for c in claims]
+    merge_json(Path(output_dir) / CLAIMS_FILE, notebook, rows)
+    return rows
+
+
+def load_results(output_dir: str | Path, which: str = CLAIMS_FILE) -> dict[str, Any]:
+    """Read claims.json or figures.json of a profile (empty when absent)."""
+    path = Path(output_dir) / which
+    return read_json(path) if path.exists() else {}
+
+
+def claims_frame(claims: Iterable[Claim]) -> pd.DataFrame:
+    """Claims as a printable table."""
+    return pd.DataFrame(
+        [{"claim": c.name, "verdict": c.verdict(), "margin": c.margin, "detail": c.detail} for c in claims]
+    )
+
+
+def to_markdown(df: pd.DataFrame, floatfmt: str = ".2f") -> str:
+    """Markdown table of a DataFrame (no extra dependency)."""
+    cols = [str(c) for c in df.columns]
+    idx_name = df.index.name if df.index.name is not None else ""
+    show_index = not isinstance(df.index, pd.RangeIndex)
+    header = ([str(idx_name)] if show_index else []) + cols
+
+    def fmt(v: Any) -> str:
+        if isinstance(v, (float, np.floating)):
+            return "" if np.isnan(v) else format(float(v), floatfmt)
+        return str(v)
+
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    for idx, row in df.iterrows():
+        cells = ([fmt(idx)] if show_index else []) + [fmt(v) for v in row.tolist()]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def write_table(df: pd.DataFrame, output_dir: str | Path, name: str, floatfmt: str = ".2f") -> tuple[Path, Path]:
+    """Write <output_dir>/<name>.csv and .md atomically; returns both paths."""
+    out = Path(output_dir)
+    csv_path = atomic_write_text(out / f"{name}.csv", df.to_csv(index=not isinstance(df.index, pd.RangeIndex)))
+    md_path = atomic_write_text(out / f"{name}.md", to_markdown(df, floatfmt))
+    return csv_path, md_path
+
+
+def save_figure(fig: Any, output_dir: str | Path, name: str, dpi: int = 120) -> Path:
+    """Save a matplotlib figure as <output_dir>/<name>.png atomically."""
+    from vlnrepro.io_utils import atomic_write
+
+    path = Path(output_dir) / f"{name}.png"
+    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=dpi, bbox_inches="tight", format="png"))
+    return path
+
+
+def dumps(obj: Any) -> str:
+    """Readable JSON of results (for notebook printing)."""
+    return json.dumps(_clean(obj), indent=2)
