@@ -121,3 +121,14 @@ def test_claim_helpers():
     bad = evaluate({"broken": lambda: 1 / 0, "fine": lambda: greater("fine", 1, 0)})
     assert [c.held for c in bad] == [False, True] and "ZeroDivisionError" in bad[0].detail
     assert Claim("n", True, 0.1).verdict() == "held"
+
+
+def test_verdict_table_collects_all_notebooks(tmp_path):
+    from vlnrepro.experiments import verdict_table
+
+    record_claims(tmp_path, "nb2", [greater("b", 1, 2)])
+    record_claims(tmp_path, "nb1", [greater("a", 2, 1), greater("c", 3, 1)])
+    t = verdict_table(load_results(tmp_path))
+    assert t["notebook"].tolist() == ["nb1", "nb1", "nb2"]
+    assert t["held"].tolist() == [True, True, False]
+    assert verdict_table({}).empty

@@ -11,11 +11,12 @@ from vlnrepro.experiments.results import (
     record_figures,
     save_figure,
     to_markdown,
+    verdict_table,
     write_table,
 )
 
 __all__ = [
     "Claim", "RunCache", "all_of", "at_most", "claims_frame", "compare", "evaluate", "greater", "less",
     "load_results", "pairwise", "paper_facts", "paper_table", "record_claims", "record_figures", "save_figure",
-    "spec_hash", "summary", "sync_paper_tables", "to_markdown", "write_table",
+    "spec_hash", "summary", "sync_paper_tables", "to_markdown", "verdict_table", "write_table",
 ]

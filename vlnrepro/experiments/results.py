@@ -92,6 +92,16 @@ def claims_frame(claims: Iterable[Claim]) -> pd.DataFrame:
     )
 
 
+def verdict_table(claims_json: dict[str, list[dict[str, Any]]]) -> pd.DataFrame:
+    """All notebooks' claims (the content of claims.json) as one table: notebook, claim, held, margin, detail."""
+    rows = [
+        {"notebook": nb, "claim": c["name"], "held": bool(c["held"]), "margin": c["margin"], "detail": c.get("detail", "")}
+        for nb, claims in sorted(claims_json.items())
+        for c in claims
+    ]
+    return pd.DataFrame(rows, columns=["notebook", "claim", "held", "margin", "detail"])
+
+
 def to_markdown(df: pd.DataFrame, floatfmt: str = ".2f") -> str:
     """Markdown table of a DataFrame (no extra dependency)."""
     cols = [str(c) for c in df.columns]
