@@ -1,0 +1,141 @@
+"""Inference API: panorama features -> heatmap -> NMS -> candidate waypoints (relative polar + world position)."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+import torch
+from torch import nn
+
+from vlnrepro.io_utils import DataError, atomic_save_torch
+from vlnrepro.predictor.geometry import N_VIEWS, cell_to_polar, polar_to_world, view_of_bin
+from vlnrepro.predictor.models import PredictorModelConfig, build_model
+from vlnrepro.predictor.nms import NMSConfig, Peak, nms
+
+CHECKPOINT_FORMAT = "vlnrepro.predictor/1"
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """One predicted waypoint."""
+
+    angle: float  # radians, clockwise from the agent's heading, [0, 2pi)
+    distance: float  # metres (bin centre)
+    angle_bin: int
+    dist_bin: int
+    score: float
+    view: int  # index of the panorama view whose 30-degree sector contains the waypoint
+    position: tuple[float, float, float] | None = None  # world position (floor level) if pose was given
+
+
+def peak_to_candidate(peak: Peak, position: np.ndarray | None = None, heading: float | None = None) -> Candidate:
+    """Convert an NMS peak to a Candidate (with world position when position and heading are given)."""
+    angle, dist = cell_to_polar(peak.angle_bin, peak.dist_bin)
+    world = None
+    if position is not None:
+        world = tuple(float(v) for v in polar_to_world(position, float(heading), angle, dist))
+    return Candidate(angle, dist, peak.angle_bin, peak.dist_bin, peak.score, view_of_bin(peak.angle_bin), world)
+
+
+def _as_batch(features: Mapping[str, Any], batched: bool) -> tuple[torch.Tensor, torch.Tensor]:
+    """Validate panorama features {'rgb','depth'} and return float32 tensors (B, 12, D)."""
+    out = []
+    for key in ("rgb", "depth"):
+        if key not in features:
+            raise KeyError(f"panorama features: missing key {key!r} (have {sorted(features)})")
+        arr = torch.as_tensor(np.asarray(features[key]), dtype=torch.float32)
+        if not batched:
+            arr = arr.unsqueeze(0)
+        if arr.ndim != 3 or arr.shape[1] != N_VIEWS:
+            want = "(B, 12, D)" if batched else "(12, D)"
+            raise ValueError(f"panorama features[{key!r}]: expected shape {want}, got {tuple(features[key].shape)}")
+        out.append(arr)
+    if out[0].shape[0] != out[1].shape[0]:
+        raise ValueError(f"panorama features: rgb batch {out[0].shape[0]} != depth batch {out[1].shape[0]}")
+    return out[0], out[1]
+
+
+class WaypointPredictor:
+    """A trained predictor network (kept in eval mode) plus its NMS decoding."""
+
+    def __init__(self, model: nn.Module, cfg: NMSConfig = NMSConfig(), batch_size: int = 256):
+        self.model = model.eval()
+        self.cfg = cfg
+        self.batch_size = batch_size
+
+    @torch.no_grad()
+    def heatmaps(self, features: Mapping[str, Any]) -> np.ndarray:
+        """Batched features {'rgb': (B,12,Drgb), 'depth': (B,12,Dd)} -> (B,120,12) float32 heatmaps."""
+        rgb, depth = _as_batch(features, batched=True)
+        self.model.eval()
+        outs = [
+            self.model(rgb[i : i + self.batch_size], depth[i : i + self.batch_size])
+            for i in range(0, rgb.shape[0], self.batch_size)
+        ]
+        return torch.cat(outs).numpy().astype(np.float32) if outs else np.zeros((0, 120, 12), np.float32)
+
+    def decode(self, heatmap: np.ndarray, position: np.ndarray | None = None, heading: float | None = None) -> list[Candidate]:
+        """NMS on one (120,12) heatmap -> candidates (decreasing score)."""
+        if (position is None) != (heading is None):
+            raise ValueError("decode: give both position and heading, or neither")
+        return [peak_to_candidate(p, position, heading) for p in nms(heatmap, self.cfg)]
+
+    def predict_waypoints(
+        self, panorama_features: Mapping[str, Any], position: np.ndarray | None = None, heading: float | None = None
+    ) -> tuple[list[Candidate], np.ndarray]:
+        """One panorama {'rgb': (12,Drgb), 'depth': (12,Dd)} -> (candidates, heatmap (120,12))."""
+        rgb, depth = _as_batch(panorama_features, batched=False)
+        heatmap = self.heatmaps({"rgb": rgb, "depth": depth})[0]
+        return self.decode(heatmap, position, heading), heatmap
+
+    def predict_waypoints_batch(
+        self,
+        panorama_features: Mapping[str, Any],
+        positions: np.ndarray | None = None,
+        headings: np.ndarray | None = None,
+    ) -> tuple[list[list[Candidate]], np.ndarray]:
+        """Batched: features (B,12,D) [+ positions (B,3), headings (B,)] -> (candidates per item, heatmaps (B,120,12))."""
+        hm = self.heatmaps(panorama_features)
+        if (positions is None) != (headings is None):
+            raise ValueError("predict_waypoints_batch: give both positions and headings, or neither")
+        if positions is not None and (len(positions) != len(hm) or len(headings) != len(hm)):
+            raise ValueError(f"predict_waypoints_batch: {len(hm)} panoramas but {len(positions)} positions / {len(headings)} headings")
+        cands = [
+            self.decode(h, None if positions is None else positions[i], None if headings is None else float(headings[i]))
+            for i, h in enumerate(hm)
+        ]
+        return cands, hm
+
+
+def model_checkpoint(model: nn.Module, kind: str, model_cfg: PredictorModelConfig, **extra: Any) -> dict[str, Any]:
+    """Self-describing checkpoint dict of a predictor network."""
+    return {"format": CHECKPOINT_FORMAT, "kind": kind, "model_cfg": model_cfg.to_dict(), "state_dict": model.state_dict(), **extra}
+
+
+def save_predictor(path: str | os.PathLike, model: nn.Module, kind: str, model_cfg: PredictorModelConfig, **extra: Any) -> Path:
+    """Atomically save a predictor network checkpoint."""
+    return atomic_save_torch(path, model_checkpoint(model, kind, model_cfg, **extra))
+
+
+def load_model(path: str | os.PathLike) -> tuple[nn.Module, str, PredictorModelConfig]:
+    """Load (model in eval mode, kind, config) from a checkpoint written by save_predictor or training."""
+    ckpt = torch.load(path, map_location="cpu", weights_only=False)
+    for field in ("format", "kind", "model_cfg", "state_dict"):
+        if not isinstance(ckpt, dict) or field not in ckpt:
+            raise DataError(path, field, "missing in predictor checkpoint")
+    if ckpt["format"] != CHECKPOINT_FORMAT:
+        raise DataError(path, "format", f"expected {CHECKPOINT_FORMAT!r}, got {ckpt['format']!r}")
+    cfg = PredictorModelConfig.from_dict(ckpt["model_cfg"])
+    model = build_model(ckpt["kind"], cfg)
+    model.load_state_dict(ckpt["state_dict"])
+    return model.eval(), ckpt["kind"], cfg
+
+
+def load_predictor(path: str | os.PathLike, cfg: NMSConfig = NMSConfig()) -> WaypointPredictor:
+    """Load a WaypointPredictor from a checkpoint."""
+    model, _, _ = load_model(path)
+    return WaypointPredictor(model, cfg)
