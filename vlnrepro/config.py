@@ -30,6 +30,7 @@ class ScenesConfig:
     max_rooms: int = 8
     furniture_density: float = 1.0
     clutter: float = 1.0
+    detail: int = 1  # tessellation of curved furniture (HouseConfig.detail)
 
 
 @dataclass(frozen=True)

@@ -81,7 +81,8 @@ class HouseConfig:
     def from_profile(cls, scenes_cfg: ScenesConfig, **overrides: Any) -> "HouseConfig":
         """House settings of a profile's scenes section (plus explicit overrides)."""
         base = dict(min_rooms=scenes_cfg.min_rooms, max_rooms=scenes_cfg.max_rooms,
-                    furniture_density=scenes_cfg.furniture_density, clutter=scenes_cfg.clutter)
+                    furniture_density=scenes_cfg.furniture_density, clutter=scenes_cfg.clutter,
+                    detail=scenes_cfg.detail)
         return cls(**{**base, **overrides})
 
     def to_dict(self) -> dict[str, Any]:
