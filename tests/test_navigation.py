@@ -266,3 +266,22 @@ def test_generated_house_rooms_reachable() -> None:
     actions, locations = env.follow(b)
     assert env.geodesic(locations[-1], b) <= 0.5
     assert all(nm.is_navigable(p) for p in locations)
+
+
+def test_tiny_island_without_zero_contour_does_not_crash(monkeypatch):
+    """skfmm raises on islands with no zero contour (one-cell islands): fall back to straight-line distance."""
+    import skfmm
+
+    from vlnrepro.environment import Geodesic, NavMesh, R2R_AGENT
+    from vlnrepro.scenes.primitives import box_room
+
+    nm = NavMesh(box_room(2.0, 2.0), R2R_AGENT)
+    geo = Geodesic(nm)
+
+    def no_contour(*args, **kwargs):
+        raise ValueError("the array phi contains no zero contour (no zero level set)")
+
+    monkeypatch.setattr(skfmm, "distance", no_contour)
+    a, b = np.array([0.5, 0.0, 0.5]), np.array([1.5, 0.0, 1.5])
+    d = geo.distance(a, b)
+    assert np.isfinite(d) and abs(d - np.hypot(1.0, 1.0)) < 0.1

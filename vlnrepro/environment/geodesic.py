@@ -38,8 +38,11 @@ class DistanceField:
         gi, gj = goal_cell[0] - self.i0, goal_cell[1] - self.j0
         r0 = float(euclid[gi, gj]) + 0.5 * navmesh.cell
         phi = np.ma.MaskedArray(euclid - r0, mask=~on_island)
-        dist = skfmm.distance(phi, dx=navmesh.cell, order=order)
-        self.values = np.where(on_island, np.ma.filled(dist, np.inf) + r0, np.inf)
+        try:
+            dist = np.ma.filled(skfmm.distance(phi, dx=navmesh.cell, order=order), np.inf) + r0
+        except ValueError:  # a tiny island (e.g. one cell) has no zero contour: straight-line distances there
+            dist = euclid
+        self.values = np.where(on_island, dist, np.inf)
         self.values[~np.isfinite(self.values)] = np.inf
         self.goal_cell = (gi, gj)
         self._next: np.ndarray | None = None
