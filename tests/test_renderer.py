@@ -220,7 +220,7 @@ def test_textured_gltf_round_trip_keeps_uv_orientation(tmp_path: Path) -> None:
 
 def test_texture_atlas_wraps_and_validates() -> None:
     atlas = TextureAtlas([np.array([[[10, 20, 30], [40, 50, 60]]], np.uint8), np.full((3, 3), 7, np.uint8)])
-    got = atlas.sample(np.array([0, 0, 1]), np.array([[0.25, 0.5], [1.75, 0.5], [0.5, 0.5]], np.float32))
+    got = atlas.sample(np.array([0, 0, 1]), np.array([0.25, 1.75, -0.5]), np.array([0.5, 0.5, 3.5]))
     np.testing.assert_allclose(got * 255, [[10, 20, 30], [40, 50, 60], [7, 7, 7]], atol=1e-3)
     with pytest.raises(ValueError, match="texture 0"):
         TextureAtlas([np.zeros((2, 2, 3), np.float32)])

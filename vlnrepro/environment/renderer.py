@@ -36,11 +36,13 @@ from vlnrepro.environment.texture import (
     interpolate_uv,
     pattern_id,
     surface_coords,
+    uv_frames,
 )
 from vlnrepro.scenes.scene import Scene
 
 _F32 = np.float32
 _V12 = np.dtype("V12")  # one float32 xyz row as an opaque item (fast gathers)
+_V3 = np.dtype("V3")  # one RGB uint8 pixel as an opaque item
 SHADE_LEVELS = 256  # quantisation of the shading factor in the colour lookup table
 
 
@@ -169,10 +171,10 @@ class Renderer:
         self._lut, self._lut_base = self._color_lut(color, color2, np.asarray(cfg.background, np.float64))
         self._tex = np.append(np.where(textured, tex, -1), -1).astype(np.int32)
         self._atlas = TextureAtlas(scene.textures) if textured.any() else None
-        self._face_uv = None
+        self._uv_frames = None
         if self._atlas is not None and scene.face_uv is not None:
-            self._face_uv = np.zeros((n_faces + 1, 3, 2), _F32)
-            self._face_uv[:-1] = scene.face_uv
+            self._uv_frames = np.zeros((n_faces + 1, 8), _F32)
+            self._uv_frames[:-1] = uv_frames(scene.face_uv)
 
     def _color_lut(self, color: np.ndarray, color2: np.ndarray, background: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """3-byte RGB lookup table of every (material, pattern level, shade level) and each material's first row.
@@ -193,7 +195,7 @@ class Renderer:
         blocks.append(np.broadcast_to(background, (SHADE_LEVELS, 3)))
         base.append(start)
         lut8 = np.clip(np.round(np.concatenate(blocks) * 255.0), 0, 255).astype(np.uint8)
-        return np.ascontiguousarray(lut8).view(np.dtype("V3")).reshape(-1), np.array(base, np.int32)
+        return np.ascontiguousarray(lut8).view(_V3).reshape(-1), np.array(base, np.int32)
 
     # ----------------------------------------------------------------- rays
     def _view_rays(self, res: int) -> _Rays:
@@ -300,13 +302,15 @@ class Renderer:
         """
         tex_all = np.take(self._tex, mat)
         it = np.flatnonzero(tex_all >= 0)
-        if len(it) == 0 or self._face_uv is None or self._atlas is None:
+        if len(it) == 0 or self._uv_frames is None or self._atlas is None:
             return
-        pt = np.take(prim, it)
-        uv = interpolate_uv(np.take(self._face_uv, pt, axis=0), np.take(hit["u"], it), np.take(hit["v"], it))
-        col = self._atlas.sample(np.take(tex_all, it), uv, bilinear=self.cfg.bilinear)
+        frames = np.take(self._uv_frames, np.take(prim, it), axis=0)
+        u, v = interpolate_uv(frames, np.take(hit["u"], it), np.take(hit["v"], it))
+        col = self._atlas.sample(np.take(tex_all, it), u, v, bilinear=self.cfg.bilinear)
         col *= (np.take(shade, it) * _F32(255.0))[:, None]
-        rgb[it] = np.clip(col + 0.5, 0, 255).astype(np.uint8)
+        col += _F32(0.5)
+        np.clip(col, 0, 255, out=col)
+        rgb.view(_V3).reshape(-1)[it] = col.astype(np.uint8).view(_V3).reshape(-1)
 
     # ----------------------------------------------------------------- API
     def camera_position(self, position: np.ndarray, camera_height: float) -> np.ndarray:

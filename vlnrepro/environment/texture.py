@@ -171,23 +171,41 @@ class PatternTable:
         return np.take(self.table, ib)
 
 
-def interpolate_uv(face_uv: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """(N, 2) UV at barycentric (u, v) (Embree convention: weights 1-u-v, u, v of corners 0, 1, 2)."""
-    w0 = 1 - u - v
-    return face_uv[:, 0] * w0[:, None] + face_uv[:, 1] * u[:, None] + face_uv[:, 2] * v[:, None]
+def uv_frames(face_uv: np.ndarray) -> np.ndarray:
+    """(F, 8) float32 rows [u0, v0, u1-u0, v1-v0, u2-u0, v2-v0, 0, 0] of per-corner face UVs (F, 3, 2)."""
+    uv = np.asarray(face_uv, np.float32)
+    out = np.zeros((len(uv), 8), np.float32)
+    out[:, 0:2] = uv[:, 0]
+    out[:, 2:4] = uv[:, 1] - uv[:, 0]
+    out[:, 4:6] = uv[:, 2] - uv[:, 0]
+    return out
+
+
+def interpolate_uv(frames: np.ndarray, bu: np.ndarray, bv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(u, v) at barycentric (bu, bv) of faces with `uv_frames` rows (Embree: weights 1-bu-bv, bu, bv)."""
+    u = frames[:, 2] * bu
+    u += frames[:, 4] * bv
+    u += frames[:, 0]
+    v = frames[:, 3] * bu
+    v += frames[:, 5] * bv
+    v += frames[:, 1]
+    return u, v
 
 
 class TextureAtlas:
-    """All textures of a scene in one flat pixel array, sampled per ray by (texture id, uv)."""
+    """All textures of a scene in one flat pixel array, sampled per ray by (texture id, u, v)."""
 
     def __init__(self, textures: Sequence[np.ndarray]):
-        """Pack (H, W, 3|4) uint8 images (alpha dropped; greyscale expanded) into one (sum HW, 3) array."""
+        """Pack (H, W, 3|4) uint8 images (alpha dropped; greyscale expanded) into one flat RGB array."""
         imgs = [self._as_rgb(t, i) for i, t in enumerate(textures)]
-        self.heights = np.array([im.shape[0] for im in imgs], np.int64)
-        self.widths = np.array([im.shape[1] for im in imgs], np.int64)
-        sizes = self.heights * self.widths
-        self.offsets = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64) if imgs else np.zeros(0, np.int64)
-        self.pixels = np.concatenate([im.reshape(-1, 3) for im in imgs]) if imgs else np.zeros((0, 3), np.uint8)
+        self.heights = np.array([im.shape[0] for im in imgs], np.int32)
+        self.widths = np.array([im.shape[1] for im in imgs], np.int32)
+        sizes = self.heights.astype(np.int64) * self.widths
+        if sizes.sum() >= 2**31:
+            raise ValueError(f"textures: {int(sizes.sum())} pixels in all, at most 2**31 - 1 supported")
+        self.offsets = (np.cumsum(sizes) - sizes).astype(np.int32)
+        pixels = np.concatenate([im.reshape(-1, 3) for im in imgs]) if imgs else np.zeros((0, 3), np.uint8)
+        self.pixels = np.ascontiguousarray(pixels).view(np.dtype("V3")).reshape(-1)  # 3-byte items: fast gathers
 
     @staticmethod
     def _as_rgb(img: np.ndarray, index: int) -> np.ndarray:
@@ -205,25 +223,37 @@ class TextureAtlas:
         """Number of textures."""
         return len(self.heights)
 
-    def _fetch(self, off: np.ndarray, w: np.ndarray, h: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """(N, 3) float32 texels at integer (x, y), wrapped into each texture."""
-        return self.pixels[off + (y % h) * w + (x % w)].astype(np.float32)
+    @staticmethod
+    def _texel(coord: np.ndarray, size: np.ndarray) -> np.ndarray:
+        """Integer texel index of a texel-space coordinate, wrapped into [0, size) (repeat)."""
+        i = np.floor(coord).astype(np.int32)
+        i %= size
+        return i
 
-    def sample(self, tex: np.ndarray, uv: np.ndarray, bilinear: bool = False) -> np.ndarray:
-        """(N, 3) float32 colours in [0, 1] of texture `tex[i]` at `uv[i]` (repeat wrap)."""
-        tex = np.asarray(tex, np.int64)
-        off, w, h = self.offsets[tex], self.widths[tex], self.heights[tex]
-        fx = uv[:, 0] * w
-        fy = (1 - uv[:, 1]) * h
+    def sample_uint8(self, tex: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """(N, 3) uint8 nearest texels of texture `tex[i]` at (u[i], v[i]) (repeat wrap, v = 0 at the bottom)."""
+        w, h = np.take(self.widths, tex), np.take(self.heights, tex)
+        x = self._texel(u * w, w)
+        y = self._texel((1 - v) * h, h)
+        y *= w
+        y += x
+        y += np.take(self.offsets, tex)
+        return np.take(self.pixels, y).view(np.uint8).reshape(-1, 3)
+
+    def sample(self, tex: np.ndarray, u: np.ndarray, v: np.ndarray, bilinear: bool = False) -> np.ndarray:
+        """(N, 3) float32 colours in [0, 1] of texture `tex[i]` at (u[i], v[i]), nearest or bilinear."""
+        tex = np.asarray(tex, np.int32)
+        u, v = np.asarray(u, np.float32), np.asarray(v, np.float32)
         if not bilinear:
-            rgb = self._fetch(off, w, h, np.floor(fx).astype(np.int64), np.floor(fy).astype(np.int64))
-            return rgb * np.float32(1 / 255)
-        fx, fy = fx - 0.5, fy - 0.5
+            return self.sample_uint8(tex, u, v).astype(np.float32) * np.float32(1 / 255)
+        w, h, off = np.take(self.widths, tex), np.take(self.heights, tex), np.take(self.offsets, tex)
+        fx = u * w - np.float32(0.5)
+        fy = (1 - v) * h - np.float32(0.5)
         x0, y0 = np.floor(fx), np.floor(fy)
-        tx, ty = (fx - x0).astype(np.float32)[:, None], (fy - y0).astype(np.float32)[:, None]
-        x0, y0 = x0.astype(np.int64), y0.astype(np.int64)
-        c00, c10 = self._fetch(off, w, h, x0, y0), self._fetch(off, w, h, x0 + 1, y0)
-        c01, c11 = self._fetch(off, w, h, x0, y0 + 1), self._fetch(off, w, h, x0 + 1, y0 + 1)
-        top = c00 + (c10 - c00) * tx
-        bot = c01 + (c11 - c01) * tx
+        tx, ty = (fx - x0)[:, None], (fy - y0)[:, None]
+        xs = [self._texel(x0, w), self._texel(x0 + 1, w)]
+        ys = [self._texel(y0, h) * w + off, self._texel(y0 + 1, h) * w + off]
+        c = [[np.take(self.pixels, yy + xx).view(np.uint8).reshape(-1, 3).astype(np.float32) for xx in xs] for yy in ys]
+        top = c[0][0] + (c[0][1] - c[0][0]) * tx
+        bot = c[1][0] + (c[1][1] - c[1][0]) * tx
         return (top + (bot - top) * ty) * np.float32(1 / 255)
