@@ -46,3 +46,9 @@ def test_discover_only_filters_by_prefix():
     assert [b.stem for b in books] == ["00_metrics_walkthrough"]
     with pytest.raises(SystemExit, match="no notebook"):
         regenerate.discover(["zz_nothing"])
+
+
+def test_summary_notebook_runs_last(tmp_path):
+    for name in ["99_summary", "A1_x", "00_a", "03_b"]:
+        _notebook(tmp_path / f"{name}.ipynb", "pass")
+    assert [p.stem for p in regenerate.discover(notebook_dir=tmp_path)] == ["00_a", "03_b", "A1_x", "99_summary"]

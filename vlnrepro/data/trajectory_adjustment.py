@@ -490,7 +490,7 @@ class SplitBudget:
         return getattr(self, split)
 
 
-# smoke: CI-sized; full: every episode (measured ~30 min on 2 busy cores: val ~5 min, train ~23 min).
+# smoke: CI-sized; full: every episode (measured 18 min on the 2-core machine: val 2 min, train 16 min).
 PROFILE_BUDGETS = {
     "smoke": SplitBudget(train=50, val_seen=50, val_unseen=50),
     "full": SplitBudget(train=None, val_seen=None, val_unseen=None),

@@ -17,6 +17,7 @@ from vlnrepro.io_utils import atomic_write_json, read_json
 NOTEBOOK_DIR = REPO_ROOT / "notebooks"
 STATUS_FILE = "status.json"
 KERNEL = "vlnrepro"
+SUMMARY_PREFIX = "99_"
 
 
 @dataclass(frozen=True)
@@ -31,7 +32,8 @@ class NotebookResult:
 
 def discover(only: Sequence[str] = (), notebook_dir: Path = NOTEBOOK_DIR) -> list[Path]:
     """Notebooks in run order; `only` keeps those whose stem equals or starts with one of the names."""
-    books = sorted(p for p in notebook_dir.glob("*.ipynb") if not p.name.startswith("."))
+    books = sorted((p for p in notebook_dir.glob("*.ipynb") if not p.name.startswith(".")),
+                   key=lambda p: (p.stem.startswith(SUMMARY_PREFIX), p.stem))  # the summary reads all others: last
     if only:
         books = [p for p in books if any(p.stem == n or p.stem.startswith(n) for n in only)]
         if not books:

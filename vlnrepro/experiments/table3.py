@@ -72,7 +72,7 @@ class Table3Config:
     target: TargetConfig = field(default_factory=TargetConfig)
     nms: NMSConfig = field(default_factory=NMSConfig)
     calibrate_threshold: bool = True  # per model, on the calibration houses (else nms.threshold / its default)
-    thresholds: tuple[float, ...] = (-math.inf, 0.0, 0.25, 0.5, 0.75, *(float(t) for t in np.arange(1.0, 8.01, 0.5)))  # -inf: always max_peaks
+    thresholds: tuple[float, ...] = (-math.inf, *(float(t) for t in np.arange(0.0, 8.01, 0.25)))  # -inf: always max_peaks
     threshold_metric: str = "abs_delta"
     calib_fraction: float = 0.15  # share of the train houses held out for model selection + calibration
     random_heading: bool = True  # seeded uniform reference heading per node
@@ -541,12 +541,12 @@ def plot_panorama_waypoints(axes: Sequence[Any], result: Table3Result, split: st
     extent = (-half - 1.5, 360 - half - 1.5, (data.heatmap.shape[2] + 0.5) * DIST_BIN, 0.5 * DIST_BIN)
     maps = ((data.heatmap[i], "target heatmap"), (result.heatmaps[(kind, split)][i], f"{MODEL_ROWS[kind][1]} heatmap"))
     for ax, (hm, title) in zip(axes[1:], maps):
-        ax.imshow(np.roll(hm, SECTOR_OFFSET, axis=0).T, extent=extent, aspect="auto", cmap="magma", vmin=0,
-                  vmax=result.config.target.peak)
+        top = max(float(hm.max()), 1e-6)  # own colour scale: regressed peaks are far below the target peak
+        ax.imshow(np.roll(hm, SECTOR_OFFSET, axis=0).T, extent=extent, aspect="auto", cmap="magma", vmin=0, vmax=top)
         ax.scatter(strip_degrees(tgt[:, 0]), tgt[:, 1], s=40, facecolors="none", edgecolors="lime", label="target")
         ax.scatter(strip_degrees(pred[:, 0]), pred[:, 1], s=40, c="red", marker="x", label="predicted")
         ax.set_ylabel("distance (m)")
-        ax.set_title(title, fontsize=9)
+        ax.set_title(f"{title} (colour scale 0 to {top:.2f})", fontsize=9)
     axes[-1].set_xlabel("relative angle, clockwise (deg)")
     axes[-1].legend(loc="upper right", fontsize=7)
     return axes

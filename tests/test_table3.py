@@ -18,9 +18,9 @@ import torch  # noqa: E402
 from vlnrepro.config import EnvConfig  # noqa: E402
 from vlnrepro.experiments import RunCache, paper_table  # noqa: E402
 from vlnrepro.predictor import PredictorModelConfig, PredictorTrainConfig, sector_bins  # noqa: E402
-from vlnrepro.predictor import pipeline  # noqa: E402
+from vlnrepro.experiments import table3 as pipeline  # noqa: E402
 from vlnrepro.predictor.geometry import ray_world_headings  # noqa: E402
-from vlnrepro.predictor.pipeline import (  # noqa: E402
+from vlnrepro.experiments.table3 import (  # noqa: E402
     TABLE3_COLUMNS,
     Houses,
     Table3Config,
