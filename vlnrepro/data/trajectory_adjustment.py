@@ -486,8 +486,8 @@ class SplitBudget:
     val_unseen: int | None
 
     def of(self, split: str) -> int | None:
-        """The budget of a split."""
-        return getattr(self, split)
+        """The budget of a split (splits without their own budget, e.g. test, share val_unseen's)."""
+        return getattr(self, split, self.val_unseen)
 
 
 # smoke: CI-sized; full: every episode (measured 18 min on the 2-core machine: val 2 min, train 16 min).
