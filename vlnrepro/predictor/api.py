@@ -67,7 +67,7 @@ class WaypointPredictor:
         self.cfg = cfg
         self.batch_size = batch_size
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def heatmaps(self, features: Mapping[str, Any]) -> np.ndarray:
         """Batched features {'rgb': (B,12,Drgb), 'depth': (B,12,Dd)} -> (B,120,12) float32 heatmaps."""
         rgb, depth = _as_batch(features, batched=True)
