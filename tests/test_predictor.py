@@ -50,13 +50,6 @@ TINY = PredictorModelConfig(
 )
 
 
-@pytest.fixture(autouse=True)
-def one_torch_thread():
-    """The test machine is shared: multi-threaded torch on tiny models is slower under contention."""
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
 
 
 def open_rays(position: np.ndarray, headings: np.ndarray) -> np.ndarray:

@@ -41,13 +41,6 @@ CFG = Table3Config(thresholds=(-1e9, 3.0))  # an untrained net peaks low: the fi
 ENV = EnvConfig(rgb_res=16, depth_res=16)
 
 
-@pytest.fixture(autouse=True)
-def one_torch_thread():
-    """Tiny models on a shared machine: one thread is fastest."""
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
 
 
 def room(scene_id: str):
