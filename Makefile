@@ -6,8 +6,9 @@ STAMP := $(VENV)/.lock-$(shell sha256sum environment.lock | cut -c1-16)
 PROFILE ?= full
 ONLY ?=
 PYTEST_ARGS ?=
+JUPYTER_ARGS ?=
 
-.PHONY: reproduce smoke test venv lock bench clean-venv
+.PHONY: reproduce smoke test venv lock bench clean-venv notebook lab
 
 venv: $(STAMP)
 
@@ -29,6 +30,10 @@ smoke: venv
 
 test: venv
 	$(PY) -m pytest -q $(PYTEST_ARGS)
+
+# Jupyter from the venv, rooted at the repo, new notebooks on the `vlnrepro` kernel (e.g. JUPYTER_ARGS=--no-browser).
+notebook lab: venv
+	$(VENV)/bin/jupyter $@ --ServerApp.root_dir="$(CURDIR)" --MappingKernelManager.default_kernel_name=vlnrepro $(JUPYTER_ARGS)
 
 bench: venv
 	for b in benchmarks/*.py; do $(PY) $$b --quick || exit 1; done

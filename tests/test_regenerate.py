@@ -19,7 +19,9 @@ def _notebook(path, body):
 def test_reproduce_keeps_going_reports_failure_and_skips_up_to_date(tmp_path, monkeypatch):
     nbdir = tmp_path / "notebooks"
     nbdir.mkdir()
-    _notebook(nbdir / "01_ok.ipynb", "from pathlib import Path\nPath(output_dir, 'ran.txt').write_text(profile)")
+    _notebook(nbdir / "01_ok.ipynb", "from pathlib import Path\nfrom vlnrepro.experiments import RunCache\n"
+              "Path(output_dir, 'ran.txt').write_text(profile)\n"
+              "RunCache(Path(output_dir, 'cache', 'runs')).get_or_run({'what': 'demo'}, lambda d: {'v': 1})")
     _notebook(nbdir / "02_bad.ipynb", "x = 1\nraise ValueError('broken on purpose')")
     _notebook(nbdir / "03_ok.ipynb", "print(seed)")
     monkeypatch.setattr(regenerate, "NOTEBOOK_DIR", nbdir)
@@ -27,6 +29,7 @@ def test_reproduce_keeps_going_reports_failure_and_skips_up_to_date(tmp_path, mo
     monkeypatch.setattr(regenerate, "discover", lambda only=(), notebook_dir=nbdir: sorted(nbdir.glob("*.ipynb")))
     res = regenerate.reproduce("smoke", output_root=tmp_path / "results")
     assert [r.status for r in res] == ["ok", "failed", "ok"]
+    assert res[0].cache_counts() == {"reused": {}, "built": {"demo": 1}} and res[2].cache == ()
     assert "ValueError" in res[1].error and "cell 2 of the executed copy" in res[1].error  # papermill inserts the injected-parameters cell
     assert (tmp_path / "results" / "smoke" / "ran.txt").read_text() == "smoke"
     assert (tmp_path / "results" / "smoke" / "notebooks" / "02_bad.ipynb").exists()
@@ -39,6 +42,10 @@ def test_reproduce_keeps_going_reports_failure_and_skips_up_to_date(tmp_path, mo
     monkeypatch.setattr(regenerate, "library_hash", lambda: "changed")
     res3 = regenerate.reproduce("smoke", only=["01"], output_root=tmp_path / "results")
     assert [r.status for r in res3][0] == "ok"
+    assert res3[0].cache_counts() == {"reused": {"demo": 1}, "built": {}}  # the rerun reports the cache entry it reused
+    assert "cache reused: demo 1; built: none" in regenerate.report(res3)
+    report_file = regenerate.read_json(tmp_path / "results" / "smoke" / regenerate.CACHE_REPORT_FILE)
+    assert report_file["01_ok"]["entries"][0]["reused"] is True
 
 
 def test_discover_only_filters_by_prefix():

@@ -19,6 +19,7 @@ from vlnrepro.config import EnvConfig  # noqa: E402
 from vlnrepro.experiments import RunCache, paper_table  # noqa: E402
 from vlnrepro.predictor import PredictorModelConfig, PredictorTrainConfig, sector_bins  # noqa: E402
 from vlnrepro.experiments import table3 as pipeline  # noqa: E402
+from vlnrepro.experiments import table3_jobs as jobs  # noqa: E402
 from vlnrepro.predictor.geometry import ray_world_headings  # noqa: E402
 from vlnrepro.experiments.table3 import (  # noqa: E402
     TABLE3_COLUMNS,
@@ -83,9 +84,19 @@ def sources() -> Table3Sources:
 
 
 def test_pipeline_end_to_end_then_fully_cached(sources, tmp_path, monkeypatch) -> None:
-    result = run_table3(sources, TRAIN, tmp_path, seed=0, cfg=CFG, progress=False)
+    result = run_table3(sources, TRAIN, tmp_path, seed=0, cfg=CFG, progress=False, seeds=[0, 1])
     table = result.table
-    assert list(table.columns[: len(TABLE3_COLUMNS)]) == list(TABLE3_COLUMNS)
+    paper_cols = [c for c in table.columns if c in TABLE3_COLUMNS]
+    assert paper_cols == list(TABLE3_COLUMNS)
+    for col in TABLE3_COLUMNS[2:]:  # each metric has its std over seeds right beside it
+        i = list(table.columns).index(col)
+        assert table.columns[i + 1] == col + "_std"
+        assert np.all(np.isfinite(table[col + "_std"].to_numpy(float))), col
+    assert (table["seeds"] == 2).all() and (table["unseen_houses"] == 1).all()
+    assert (table["train_nodes"] == len(result.datasets["fit"])).all()
+    assert set(result.seed_records) == {(k, s) for k in ("baseline", "unet", "transformer") for s in (0, 1)}
+    assert all(c.verdict() in ("held", "not held", "inconclusive") and c.ci95 is not None for c in result.claims)
+    assert all(c.held == (c.verdict() == "held") for c in result.claims)
     assert list(table["row"]) == ["h", "i", "j"]
     assert list(table["model"]) == list(paper_table("table3")["model"])
     for col in TABLE3_COLUMNS[2:] + ("train_signed_delta", "unseen_signed_delta"):
@@ -95,6 +106,7 @@ def test_pipeline_end_to_end_then_fully_cached(sources, tmp_path, monkeypatch) -
     assert (table["unseen_n_nodes"] == len(result.datasets["val_unseen"])).all()
     assert len(result.claims) == 4 and all(isinstance(c.held, bool) for c in result.claims)
     assert all(np.isfinite(c.margin) for c in result.claims)
+    assert {c.id for c in result.claims} == {"T3.unet.unseen", "T3.transformer.unseen", "T3.unet.train", "T3.transformer.train"}
     assert result.figures()["unseen_chamfer_transformer"] == pytest.approx(table.loc[2, "unseen_chamfer"])
     for kind, rec in result.records.items():
         assert rec["epochs_done"] == 1 and rec["kind"] == kind
@@ -108,8 +120,8 @@ def test_pipeline_end_to_end_then_fully_cached(sources, tmp_path, monkeypatch) -
         return wrapped
 
     monkeypatch.setattr(pipeline, "train_predictor", counting("train", pipeline.train_predictor))
-    monkeypatch.setattr(pipeline, "build_predictor_data", counting("data", pipeline.build_predictor_data))
-    again = run_table3(sources, TRAIN, tmp_path, seed=0, cfg=CFG, progress=False)
+    monkeypatch.setattr(jobs, "build_predictor_data", counting("data", jobs.build_predictor_data))
+    again = run_table3(sources, TRAIN, tmp_path, seed=0, cfg=CFG, progress=False, seeds=[0, 1])
     assert calls == {"train": 0, "data": 0}
     pd.testing.assert_frame_equal(again.table, table)
 

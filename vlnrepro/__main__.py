@@ -1,28 +1,146 @@
-"""Command line: `python -m vlnrepro reproduce --profile smoke|full|paper [--only NAME ...]`."""
+"""Command line: `python -m vlnrepro reproduce ...` (notebooks), `train ...` (agents), `evaluate ...` (episode rollouts)."""
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
+from pathlib import Path
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Entry point; returns the process exit code."""
-    parser = argparse.ArgumentParser(prog="vlnrepro")
-    sub = parser.add_subparsers(dest="command", required=True)
+def _add_reproduce(sub: argparse._SubParsersAction) -> None:
+    """The `reproduce` sub-command's arguments."""
     rep = sub.add_parser("reproduce", help="regenerate tables and figures by running the notebooks")
     rep.add_argument("--profile", default="full", choices=["smoke", "full", "paper"])
     rep.add_argument("--only", nargs="+", default=[], metavar="NAME", help="notebook stems or prefixes")
     rep.add_argument("--data-root", default="../shared/data")
     rep.add_argument("--seed", type=int, default=None)
     rep.add_argument("--force", action="store_true", help="rerun notebooks even if up to date")
-    args = parser.parse_args(argv)
 
+
+def _add_evaluate(sub: argparse._SubParsersAction) -> None:
+    """The `evaluate` sub-command's arguments."""
+    ev = sub.add_parser("evaluate", help="run an agent on R2R-CE-format episodes and write the result files (EXPERIMENTS.md §5)")
+    ev.add_argument("--dataset-file", type=Path, default=None,
+                    help="episodes .json.gz (R2R-CE format); without it, the --profile's benchmark --split is evaluated")
+    ev.add_argument("--gt-file", type=Path, default=None, help="dense ground truth _gt.json.gz (default: <stem>_gt.json.gz beside the dataset file)")
+    ev.add_argument("--scenes-dir", action="append", type=Path, default=[], metavar="DIR",
+                    help="root the scene ids are relative to (Habitat: data/scene_datasets, holding mp3d/{scan}/{scan}.glb); repeatable")
+    ev.add_argument("--agent", default=None, help="oracle | random (a trained agent: --run)")
+    ev.add_argument("--actions", default=None, help="action space (EXPERIMENTS.md §1); with --dataset-file only lowlevel")
+    ev.add_argument("--eval-actions", default=None, help="evaluate a trained run with another action space (e.g. predictor)")
+    ev.add_argument("--run", default=None, metavar="RUN_ID", help="a trained run of the --profile (results/<profile>/runs/RUN_ID)")
+    ev.add_argument("--dataset", default="r2r", choices=["r2r", "rxr"], help="which agent body (R2R-CE or RxR-CE)")
+    ev.add_argument("--split", default=None, help="split name S of the result files (default: the dataset file's stem)")
+    ev.add_argument("--out", type=Path, default=None, help="run folder (default results/eval/<run_id>)")
+    ev.add_argument("--seed", type=int, default=0)
+    ev.add_argument("--max-steps", type=int, default=None, help="low-level action limit per episode (default 500)")
+    ev.add_argument("--navmesh-cell", type=float, default=None, help="navigability grid cell, metres (default: the profile's, else 0.05)")
+    ev.add_argument("--profile", default=None, choices=["smoke", "full", "paper"],
+                    help="accept this profile's benchmark house ids (bench/<id>), generated with its house settings")
+    ev.add_argument("--cache-dir", type=Path, default=None, help="benchmark house cache (default results/<profile>/cache/scenes)")
+
+
+def _reproduce(args: argparse.Namespace) -> int:
+    """Run the notebooks."""
     from vlnrepro.experiments.regenerate import report, reproduce
 
     results = reproduce(args.profile, args.only, args.data_root, args.seed, force=args.force)
     print(report(results))
     return 1 if any(r.status == "failed" for r in results) else 0
+
+
+def _evaluate(args: argparse.Namespace) -> int:
+    """Evaluate an agent on a dataset file or a benchmark split; errors are printed (2: bad arguments, 1: bad data)."""
+    from vlnrepro.io_utils import DataError
+    from vlnrepro.training import evaluate as ev
+    from vlnrepro.training.result_files import run_id
+
+    if args.dataset_file is None:
+        return _evaluate_benchmark(args)
+    args.actions = args.actions or "lowlevel"
+    if args.agent is None:
+        print("vlnrepro evaluate: error: --agent oracle | random is required with --dataset-file", file=sys.stderr)
+        return 2
+    try:
+        ev.check_supported(args.agent, args.actions, args.run)
+        cell = args.navmesh_cell
+        if cell is None:
+            from vlnrepro.config import load_profile
+
+            cell = load_profile(args.profile).env.navmesh_cell if args.profile else 0.05
+        spec = ev.EvalSpec(args.agent, args.actions, args.dataset, args.seed,
+                           args.max_steps if args.max_steps is not None else ev.LOWLEVEL_MAX_STEPS, cell)
+    except (NotImplementedError, ValueError) as exc:
+        print(f"vlnrepro evaluate: error: {exc}", file=sys.stderr)
+        return 2
+    out = args.out if args.out is not None else Path("results") / "eval" / run_id(args.dataset, args.agent, args.actions, args.seed)
+    try:
+        resolver = ev.make_resolver(args.scenes_dir, args.profile, args.cache_dir)
+        paths = ev.run_evaluation(args.dataset_file, out, resolver, spec, args.gt_file, args.split)
+    except (DataError, FileNotFoundError) as exc:
+        print(f"vlnrepro evaluate: error: {exc}", file=sys.stderr)
+        return 1
+    for name, path in paths.items():
+        print(f"{name}: {path}")
+    agg = json.loads(paths["stats"].read_text(encoding="utf-8"))
+    print(" ".join(f"{k}={v:.3f}" if isinstance(v, float) else f"{k}={v}" for k, v in agg.items()))
+    return 0
+
+
+def _evaluate_benchmark(args: argparse.Namespace) -> int:
+    """Evaluate on the profile's benchmark split (trained run or control agent)."""
+    from vlnrepro.io_utils import DataError
+    from vlnrepro.training.cli import evaluate_benchmark
+
+    if args.profile is None or args.split is None:
+        print("vlnrepro evaluate: error: give --dataset-file, or --profile and --split for the benchmark", file=sys.stderr)
+        return 2
+    if args.run is None and args.agent is None:
+        print("vlnrepro evaluate: error: give --run RUN_ID or --agent oracle | random", file=sys.stderr)
+        return 2
+    try:
+        paths = evaluate_benchmark(args)
+    except ValueError as exc:
+        print(f"vlnrepro evaluate: error: {exc}", file=sys.stderr)
+        return 2
+    except (DataError, FileNotFoundError) as exc:
+        print(f"vlnrepro evaluate: error: {exc}", file=sys.stderr)
+        return 1
+    for name, path in paths.items():
+        print(f"{name}: {path}")
+    agg = json.loads(paths["stats"].read_text(encoding="utf-8"))
+    print(" ".join(f"{k}={v:.3f}" if isinstance(v, float) else f"{k}={v}" for k, v in agg.items()))
+    return 0
+
+
+def _train(args: argparse.Namespace) -> int:
+    """Train a run; errors are printed."""
+    from vlnrepro.io_utils import DataError
+    from vlnrepro.training.cli import train_command
+
+    try:
+        train_command(args)
+    except ValueError as exc:
+        print(f"vlnrepro train: error: {exc}", file=sys.stderr)
+        return 2
+    except (DataError, FileNotFoundError) as exc:
+        print(f"vlnrepro train: error: {exc}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point; returns the process exit code."""
+    parser = argparse.ArgumentParser(prog="vlnrepro")
+    sub = parser.add_subparsers(dest="command", required=True)
+    _add_reproduce(sub)
+    _add_evaluate(sub)
+    from vlnrepro.training.cli import add_train
+
+    add_train(sub)
+    args = parser.parse_args(argv)
+    return {"reproduce": _reproduce, "evaluate": _evaluate, "train": _train}[args.command](args)
 
 
 if __name__ == "__main__":

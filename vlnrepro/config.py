@@ -75,6 +75,10 @@ class PredictorConfig:
     batch_size: int = 64
     lr: float = 1e-6
     max_train_nodes: int = 0  # 0 = all
+    train_houses: int = 0  # houses the predictor trains on (0 = the profile's train houses; more adds predictor-only houses)
+    seeds: int = 1  # training seeds per model (seed, seed + 1, ...); Table 3 reports mean and std over them
+    rotation_augment: bool = False  # roll the 12 views and the target heatmap by a random multiple of 30 deg (released code)
+    workers: int = 1  # processes for predictor data and training (numbers do not depend on it)
 
 
 @dataclass(frozen=True)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import os
 import tempfile
-from pathlib import Path
+from pathlib import Path, PurePosixPath, PureWindowsPath
 from typing import Any, Callable
 
 import numpy as np
@@ -87,3 +87,46 @@ def read_json(path: str | os.PathLike) -> Any:
         raise
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise DataError(path, "<document>", f"not valid JSON: {exc}") from exc
+
+
+def relative_path_problem(value: Any) -> str | None:
+    """Why `value` is not a safe relative '/'-separated path (absolute, '..', drive, backslash, NUL), or None."""
+    if not isinstance(value, str) or not value.strip():
+        return "expected a non-empty string"
+    if "\x00" in value:
+        return "contains a NUL character"
+    if "\\" in value:
+        return "contains a backslash (use '/' separators)"
+    if value.startswith(("/", "~")) or PureWindowsPath(value).drive:
+        return f"{value!r} is absolute; it must be relative to its root"
+    if ".." in PurePosixPath(value).parts:
+        return f"{value!r} contains '..'; it must stay inside its root"
+    return None
+
+
+CACHE_USAGE_FILE = "cache_usage.jsonl"
+
+
+def log_cache_use(root: str | os.PathLike, what: str, key: str, reused: bool) -> None:
+    """Append one line {t, what, key, reused} to <root>/cache_usage.jsonl (how a regeneration reports its cache hits)."""
+    import time
+
+    root = Path(root)
+    root.mkdir(parents=True, exist_ok=True)
+    line = json.dumps({"t": time.time(), "what": what, "key": key, "reused": bool(reused)}) + "\n"
+    with open(root / CACHE_USAGE_FILE, "a", encoding="utf-8") as fh:  # one short write per line: safe to append
+        fh.write(line)
+
+
+def read_cache_usage(root: str | os.PathLike, since: float = 0.0) -> list[dict[str, Any]]:
+    """Every cache_usage.jsonl line under root (recursively) logged at or after `since` (unreadable lines skipped)."""
+    out = []
+    for path in sorted(Path(root).rglob(CACHE_USAGE_FILE)):
+        for line in path.read_text(encoding="utf-8").splitlines():
+            try:
+                rec = json.loads(line)
+            except json.JSONDecodeError:
+                continue
+            if isinstance(rec, dict) and rec.get("t", 0) >= since:
+                out.append({**rec, "log": str(path.parent)})
+    return out

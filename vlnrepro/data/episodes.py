@@ -2,7 +2,8 @@
 
 Episode file: {"episodes": [{episode_id, trajectory_id, scene_id, start_position, start_rotation [x,y,z,w],
 info: {geodesic_distance}, goals: [{position, radius}], instruction: {instruction_text,
-instruction_tokens}, reference_path}], "instruction_vocab": {...}}. The test split has no goals, info or
+instruction_tokens}, reference_path}], "instruction_vocab": {...}}. `scene_id` must be a relative '/' path
+(no absolute path, no '..'; `vlnrepro.scenes.SceneResolver` resolves it). The test split has no goals, info or
 reference_path; RxR-CE instructions have no tokens. Keys this module does not model are kept in
 `Episode.extra` / `Episode.instruction_extra` so a load/save round trip is lossless.
 
@@ -27,7 +28,7 @@ from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
-from vlnrepro.io_utils import DataError, atomic_write_bytes
+from vlnrepro.io_utils import DataError, atomic_write_bytes, relative_path_problem
 
 PathLike = str | os.PathLike
 EpisodeId = int | str
@@ -152,8 +153,9 @@ def parse_episode(path: PathLike, record: Any, index: int = 0) -> Episode:
         tid = _ep_id(record["trajectory_id"])
     except TypeError as exc:
         raise DataError(path, f"{pre}.trajectory_id", str(exc)) from None
-    if not isinstance(record["scene_id"], str) or not record["scene_id"]:
-        raise DataError(path, f"{pre}.scene_id", "expected a non-empty string")
+    problem = relative_path_problem(record["scene_id"])
+    if problem is not None:
+        raise DataError(path, f"{pre}.scene_id", problem)
     rot = _num_vector(path, f"{pre}.start_rotation", record["start_rotation"], 4)
     if abs(np.linalg.norm(rot) - 1.0) > 1e-3:
         raise DataError(path, f"{pre}.start_rotation", f"quaternion norm {np.linalg.norm(rot):.4f} is not 1")

@@ -24,6 +24,7 @@ import torch
 import torch.nn.functional as F
 from tqdm.auto import tqdm
 
+from vlnrepro.code_version import code_version
 from vlnrepro.encoders.depth import (
     DepthEncoder,
     DepthEncoderConfig,
@@ -32,7 +33,7 @@ from vlnrepro.encoders.depth import (
     make_depth_encoder,
     weights_payload,
 )
-from vlnrepro.io_utils import atomic_save_npz, atomic_save_torch, atomic_write_json, read_json
+from vlnrepro.io_utils import atomic_save_npz, atomic_save_torch, atomic_write_json, log_cache_use, read_json
 
 N_VIEWS = 12
 VIEW_SPACING = 2 * math.pi / N_VIEWS
@@ -322,13 +323,16 @@ def pretrain_depth_encoder(
         "scenes_config": asdict(profile.scenes),
         "encoder_config": config_to_dict(config),
         "pretrain_config": asdict(cfg),
+        "code": code_version("vlnrepro.encoders.depth_pretrain"),
     }
     spec_hash = _digest(spec)
     rec_file = record_path(out_path)
     if out_path.exists() and rec_file.exists():
         old = read_json(rec_file)
         if old.get("spec_hash") == spec_hash and old.get("complete"):
+            log_cache_use(out_path.parent, "depth_encoder", spec_hash, reused=True)
             return old
+    log_cache_use(out_path.parent, "depth_encoder", spec_hash, reused=False)
 
     t0 = time.perf_counter()
     data_file = out_path.with_name(out_path.name + ".data.npz")

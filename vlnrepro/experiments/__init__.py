@@ -3,6 +3,7 @@
 from vlnrepro.experiments.cache import RunCache, spec_hash
 from vlnrepro.experiments.claims import all_of, at_most, evaluate, greater, less, pairwise, summary
 from vlnrepro.experiments.paper import compare, paper_facts, paper_table, sync_paper_tables
+from vlnrepro.experiments.paths import find_repo_root, resolve_notebook_paths
 from vlnrepro.experiments.results import (
     Claim,
     claims_frame,
@@ -16,7 +17,8 @@ from vlnrepro.experiments.results import (
 )
 
 __all__ = [
-    "Claim", "RunCache", "all_of", "at_most", "claims_frame", "compare", "evaluate", "greater", "less",
-    "load_results", "pairwise", "paper_facts", "paper_table", "record_claims", "record_figures", "save_figure",
-    "spec_hash", "summary", "sync_paper_tables", "to_markdown", "verdict_table", "write_table",
+    "Claim", "RunCache", "all_of", "at_most", "claims_frame", "compare", "evaluate", "find_repo_root", "greater",
+    "less", "load_results", "pairwise", "paper_facts", "paper_table", "record_claims", "record_figures",
+    "resolve_notebook_paths", "save_figure", "spec_hash", "summary", "sync_paper_tables", "to_markdown",
+    "verdict_table", "write_table",
 ]

@@ -1,4 +1,7 @@
-"""Run cache: a run is keyed by a stable hash of its full spec, so rows shared by several tables train once."""
+"""Run cache: a run is keyed by a stable hash of its full spec, so rows shared by several tables train once.
+
+Specs include the code version of what produces them (vlnrepro.code_version), so a code change makes a new entry
+instead of silently reusing a stale one. Every lookup is logged to <root>/cache_usage.jsonl (reused or built)."""
 
 from __future__ import annotations
 
@@ -9,7 +12,7 @@ from dataclasses import asdict, is_dataclass
 from pathlib import Path
 from typing import Any, Callable
 
-from vlnrepro.io_utils import atomic_write_json, read_json
+from vlnrepro.io_utils import atomic_write_json, log_cache_use, read_json
 
 RESULT_FILE = "result.json"
 SPEC_FILE = "spec.json"
@@ -44,6 +47,11 @@ class RunCache:
     def __init__(self, root: str | Path):
         self.root = Path(root)
 
+    @staticmethod
+    def key(spec: Any) -> str:
+        """The entry name of a spec (its stable hash)."""
+        return spec_hash(spec)
+
     def run_dir(self, spec: Any) -> Path:
         """Working directory of a run (checkpoints live here, so a killed run resumes)."""
         return self.root / spec_hash(spec)
@@ -59,8 +67,11 @@ class RunCache:
     def get_or_run(self, spec: Any, run: Callable[[Path], Any]) -> Any:
         """Return the cached result, or call run(run_dir) (which may resume from checkpoints there) and store it."""
         run_dir = self.run_dir(spec)
+        what = str(spec.get("what", "run")) if isinstance(spec, dict) else type(spec).__name__
         if (run_dir / RESULT_FILE).exists():
+            log_cache_use(self.root, what, run_dir.name, reused=True)
             return read_json(run_dir / RESULT_FILE)
+        log_cache_use(self.root, what, run_dir.name, reused=False)
         run_dir.mkdir(parents=True, exist_ok=True)
         atomic_write_json(run_dir / SPEC_FILE, _canonical(spec))
         result = run(run_dir)

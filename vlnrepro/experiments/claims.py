@@ -7,6 +7,8 @@ from typing import Callable, Iterable, Mapping, Sequence
 import numpy as np
 
 from vlnrepro.experiments.results import Claim
+from vlnrepro.stats import HELD, NOT_HELD, Interval, combine_verdicts
+from vlnrepro.stats import verdict as stats_verdict
 
 Predicate = Callable[..., Claim]
 
@@ -29,14 +31,30 @@ def at_most(name: str, lhs: float, rhs: float, detail: str = "") -> Claim:
     return Claim(name, bool(np.isfinite(margin) and margin >= 0.0), margin, detail or f"{lhs:.3f} vs {rhs:.3f}")
 
 
-def all_of(name: str, claims: Sequence[Claim], detail: str = "") -> Claim:
-    """Claim that every sub-claim holds; margin = the smallest sub-margin."""
+def all_of(name: str, claims: Sequence[Claim], detail: str = "", id: str = "") -> Claim:
+    """Claim that every sub-claim holds; margin = the smallest sub-margin (its interval is the combined ci95).
+
+    With bootstrap sub-claims the outcome is three-way (vlnrepro.stats.combine_verdicts)."""
     claims = list(claims)
     if not claims:
         raise ValueError(f"claim {name!r}: all_of needs at least one sub-claim")
-    margin = min(c.margin for c in claims)
-    parts = "; ".join(f"{c.name}: {c.verdict()} ({c.margin:+.3f})" for c in claims)
-    return Claim(name, all(c.held for c in claims), float(margin), detail or parts)
+    worst = min(claims, key=lambda c: c.margin if np.isfinite(c.margin) else -np.inf)
+    parts = "; ".join(f"{c.name}: {c.verdict()} ({c.margin:+.3f}{_ci_text(c)})" for c in claims)
+    if not any(c.outcome for c in claims):
+        return Claim(name, all(c.held for c in claims), float(worst.margin), detail or parts, id=id)
+    outcome = combine_verdicts([c.outcome or (HELD if c.held else NOT_HELD) for c in claims])
+    return Claim(name, outcome == HELD, float(worst.margin), detail or parts, outcome, worst.ci95, id)
+
+
+def _ci_text(c: Claim) -> str:
+    """' [lo, hi]' of a claim with an interval, else ''."""
+    return f" [{c.ci95[0]:+.3f}, {c.ci95[1]:+.3f}]" if c.ci95 is not None else ""
+
+
+def bootstrap_claim(name: str, interval: Interval, detail: str = "", id: str = "") -> Claim:
+    """Claim decided by the paired-bootstrap interval of its margin (positive = the claimed side)."""
+    outcome = stats_verdict(interval)
+    return Claim(name, outcome == HELD, float(interval.estimate), detail, outcome, (interval.lo, interval.hi), id)
 
 
 def pairwise(name: str, lhs: Mapping[str, float], rhs: Mapping[str, float], op: Predicate = greater) -> Claim:
@@ -58,4 +76,4 @@ def evaluate(checks: Mapping[str, Callable[[], Claim]]) -> list[Claim]:
 
 def summary(claims: Iterable[Claim]) -> str:
     """One line per claim for printing."""
-    return "\n".join(f"[{c.verdict():>8}] {c.name} (margin {c.margin:+.3f}) {c.detail}" for c in claims)
+    return "\n".join(f"[{c.verdict():>12}] {c.name} (margin {c.margin:+.3f}{_ci_text(c)}) {c.detail}" for c in claims)

@@ -9,13 +9,15 @@ from pathlib import Path
 from typing import Sequence
 
 from tqdm import tqdm
+from traitlets.config import Config
 
 from vlnrepro.config import CONFIG_DIR, load_profile
 from vlnrepro.experiments.paper import REPO_ROOT
-from vlnrepro.io_utils import atomic_write_json, read_json
+from vlnrepro.io_utils import atomic_write_json, read_cache_usage, read_json
 
 NOTEBOOK_DIR = REPO_ROOT / "notebooks"
 STATUS_FILE = "status.json"
+CACHE_REPORT_FILE = "cache_report.json"  # per notebook of the latest regeneration: every cache entry reused or built
 KERNEL = "vlnrepro"
 SUMMARY_PREFIX = "99_"
 
@@ -28,6 +30,15 @@ class NotebookResult:
     status: str  # ok | failed | skipped (up to date)
     seconds: float
     error: str = ""
+    cache: tuple[dict, ...] = ()  # cache lookups during the run: {what, key, reused, log} (vlnrepro.io_utils.log_cache_use)
+
+    def cache_counts(self) -> dict[str, dict[str, int]]:
+        """{'reused' | 'built': {what: count}}."""
+        out: dict[str, dict[str, int]] = {"reused": {}, "built": {}}
+        for rec in self.cache:
+            side = out["reused" if rec.get("reused") else "built"]
+            side[rec.get("what", "?")] = side.get(rec.get("what", "?"), 0) + 1
+        return out
 
 
 def discover(only: Sequence[str] = (), notebook_dir: Path = NOTEBOOK_DIR) -> list[Path]:
@@ -67,6 +78,11 @@ def _failure_text(exc: BaseException) -> str:
     return f"{where}: {ename}: {str(evalue)[:500]}"
 
 
+def kernel_config() -> Config:
+    """Kernel-manager config for papermill: IPC transport (no TCP ports, no 'running over TCP without encryption')."""
+    return Config({"KernelManager": {"transport": "ipc"}})
+
+
 def run_notebook(notebook: Path, out_dir: Path, profile: str, data_root: str, seed: int, timeout_s: int) -> None:
     """Execute one notebook with papermill into out_dir/notebooks/ (cwd = repo root)."""
     import papermill as pm
@@ -82,6 +98,7 @@ def run_notebook(notebook: Path, out_dir: Path, profile: str, data_root: str, se
         execution_timeout=timeout_s,
         progress_bar=False,
         log_output=False,
+        config=kernel_config(),
     )
 
 
@@ -114,18 +131,36 @@ def reproduce(
         t0 = time.time()
         try:
             run_notebook(nb, out_dir, profile, data_root, seed, cfg.notebook_timeout_s)
-            res = NotebookResult(nb.stem, "ok", time.time() - t0)
+            status_text, error = "ok", ""
         except Exception as exc:  # keep going past a failing notebook, report it at the end
-            res = NotebookResult(nb.stem, "failed", time.time() - t0, _failure_text(exc))
+            status_text, error = "failed", _failure_text(exc)
+        usage = tuple(read_cache_usage(out_dir / "cache", since=t0)) if (out_dir / "cache").exists() else ()
+        res = NotebookResult(nb.stem, status_text, time.time() - t0, error, usage)
         results.append(res)
-        status[nb.stem] = {"status": res.status, "seconds": round(res.seconds, 1), "input_hash": key, "error": res.error}
+        status[nb.stem] = {"status": res.status, "seconds": round(res.seconds, 1), "input_hash": key, "error": res.error,
+                           "cache": res.cache_counts()}
         atomic_write_json(status_path, status)
+        _record_cache_report(out_dir / CACHE_REPORT_FILE, res)
     return results
+
+
+def _record_cache_report(path: Path, res: NotebookResult) -> None:
+    """Keep the cache entries a notebook reused / built in <out_dir>/cache_report.json (one key per notebook)."""
+    report_data = read_json(path) if path.exists() else {}
+    report_data[res.name] = {"counts": res.cache_counts(),
+                             "entries": [{k: r.get(k) for k in ("what", "key", "reused", "log")} for r in res.cache]}
+    atomic_write_json(path, report_data)
 
 
 def report(results: Sequence[NotebookResult]) -> str:
     """Printable summary of a regeneration."""
-    lines = [f"{r.name:<45} {r.status:<8} {r.seconds:8.1f} s" for r in results]
+    lines = []
+    for r in results:
+        lines.append(f"{r.name:<45} {r.status:<8} {r.seconds:8.1f} s")
+        if r.cache:
+            c = r.cache_counts()
+            fmt = lambda d: ", ".join(f"{k} {v}" for k, v in sorted(d.items())) or "none"  # noqa: E731
+            lines.append(f"    cache reused: {fmt(c['reused'])}; built: {fmt(c['built'])}")
     failed = [r for r in results if r.status == "failed"]
     if failed:
         lines.append(f"\n{len(failed)} notebook(s) FAILED:")

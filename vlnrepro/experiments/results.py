@@ -5,7 +5,7 @@ from __future__ import annotations
 import fcntl
 import json
 from contextlib import contextmanager
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Iterator
 
@@ -20,16 +20,41 @@ CLAIMS_FILE = "claims.json"
 
 @dataclass(frozen=True)
 class Claim:
-    """One of the paper's claims checked on our results: held or not, with a signed margin."""
+    """One of the paper's claims checked on our results: held or not, with a signed margin.
+
+    Claims decided by a paired bootstrap also carry `outcome` ('held' / 'not held' / 'inconclusive', see
+    vlnrepro.stats.verdict), the 95% interval `ci95` of the margin, and an `id` (EXPERIMENTS.md §6 ids).
+    `held` is True only for the outcome 'held'.
+    """
 
     name: str
     held: bool
     margin: float
     detail: str = ""
+    outcome: str = ""
+    ci95: tuple[float, float] | None = None
+    id: str = ""
 
     def verdict(self) -> str:
-        """'held' or 'NOT held'."""
+        """The bootstrap outcome when there is one, else 'held' or 'NOT held'."""
+        if self.outcome:
+            return self.outcome
         return "held" if self.held else "NOT held"
+
+    @classmethod
+    def from_record(cls, rec: dict[str, Any]) -> "Claim":
+        """A Claim from its claims.json entry (inverse of record; entries written before verdicts existed too)."""
+        verdict = rec.get("verdict", "")
+        outcome = verdict if verdict in ("held", "not held", "inconclusive") and rec.get("ci95") is not None else ""
+        ci = rec.get("ci95")
+        margin = rec.get("margin", float("nan"))
+        return cls(str(rec["name"]), bool(rec["held"]), float(margin) if margin is not None else float("nan"),
+                   str(rec.get("detail", "")), outcome, tuple(ci) if ci is not None else None, str(rec.get("id", "")))
+
+    def record(self) -> dict[str, Any]:
+        """The claims.json entry: name, held, margin, detail, verdict, ci95, id."""
+        return {"name": self.name, "held": bool(self.held), "margin": self.margin, "detail": self.detail,
+                "verdict": self.verdict(), "ci95": list(self.ci95) if self.ci95 is not None else None, "id": self.id}
 
 
 @contextmanager
@@ -74,7 +99,7 @@ def record_figures(output_dir: str | Path, notebook: str, figures: dict[str, Any
 
 def record_claims(output_dir: str | Path, notebook: str, claims: Iterable[Claim]) -> list[dict[str, Any]]:
     """Record a notebook's claim verdicts under its own name in <output_dir>/claims.json; returns them."""
-    rows = [asdict(c) for c in claims]
+    rows = [c.record() for c in claims]
     merge_json(Path(output_dir) / CLAIMS_FILE, notebook, rows)
     return rows
 
@@ -88,18 +113,20 @@ def load_results(output_dir: str | Path, which: str = CLAIMS_FILE) -> dict[str, 
 def claims_frame(claims: Iterable[Claim]) -> pd.DataFrame:
     """Claims as a printable table."""
     return pd.DataFrame(
-        [{"claim": c.name, "verdict": c.verdict(), "margin": c.margin, "detail": c.detail} for c in claims]
+        [{"claim": c.name, "verdict": c.verdict(), "margin": c.margin, "ci95": c.ci95, "detail": c.detail} for c in claims]
     )
 
 
 def verdict_table(claims_json: dict[str, list[dict[str, Any]]]) -> pd.DataFrame:
     """All notebooks' claims (the content of claims.json) as one table: notebook, claim, held, margin, detail."""
     rows = [
-        {"notebook": nb, "claim": c["name"], "held": bool(c["held"]), "margin": c["margin"], "detail": c.get("detail", "")}
+        {"notebook": nb, "id": c.get("id", ""), "claim": c["name"], "held": bool(c["held"]),
+         "verdict": c.get("verdict", "held" if c["held"] else "NOT held"), "margin": c["margin"],
+         "ci95": c.get("ci95"), "detail": c.get("detail", "")}
         for nb, claims in sorted(claims_json.items())
         for c in claims
     ]
-    return pd.DataFrame(rows, columns=["notebook", "claim", "held", "margin", "detail"])
+    return pd.DataFrame(rows, columns=["notebook", "id", "claim", "held", "verdict", "margin", "ci95", "detail"])
 
 
 def to_markdown(df: pd.DataFrame, floatfmt: str = ".2f") -> str:

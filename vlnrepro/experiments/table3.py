@@ -27,7 +27,6 @@ import hashlib
 import math
 import time
 import zlib
-from collections import OrderedDict
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
@@ -35,25 +34,31 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 import pandas as pd
 from torch import nn
+from tqdm.auto import tqdm
 
-from vlnrepro.config import EnvConfig, Profile, load_profile
-from vlnrepro.environment.agent import R2R_AGENT, AgentConfig
-from vlnrepro.environment.navmesh import NavMesh
+from vlnrepro.code_version import code_version
+from vlnrepro.config import Profile, load_profile
+from vlnrepro.environment.agent import R2R_AGENT
+from vlnrepro.encoders.profile import depth_encoder_path, profile_encoder  # noqa: F401 (re-exported)
+from vlnrepro.environment.houses import Houses
 from vlnrepro.experiments.cache import RunCache
-from vlnrepro.experiments.claims import all_of, at_most, evaluate, greater, less
+from vlnrepro.experiments.table3_jobs import (build_house_data, concat_split, graph_fingerprint, house_data_spec, run_parallel,
+                                              split_data_path, train_job, train_spec)
+from vlnrepro.experiments.claims import all_of, at_most, bootstrap_claim, evaluate, greater, less
 from vlnrepro.experiments.results import Claim
 from vlnrepro.predictor.api import WaypointPredictor, load_model
-from vlnrepro.predictor.data import FeatureFn, PredictorData, build_predictor_data
+from vlnrepro.predictor.data import FeatureFn, PredictorData, build_predictor_data  # noqa: F401 (tests patch it)
 from vlnrepro.predictor.evaluate import evaluate_heatmaps, peaks_polar, select_threshold
 from vlnrepro.predictor.geometry import ANGLE_BIN, DIST_BIN, SECTOR_OFFSET, polar_to_world
-from vlnrepro.predictor.models import KINDS
+from vlnrepro.predictor.models import KINDS, PredictorModelConfig
 from vlnrepro.predictor.nms import NMSConfig, nms
-from vlnrepro.predictor.targets import TargetConfig, navmesh_ray_fn
+from vlnrepro.predictor.targets import TargetConfig
 from vlnrepro.predictor.train import PredictorTrainConfig, torch_threads, train_predictor
+from vlnrepro.stats import bootstrap_all, ratio
 
 NOTEBOOK = "03_table3_waypoint_predictors"
 DATA_FILE = "data.npz"
-PIPELINE_VERSION = 1
+PIPELINE_VERSION = 2  # this module's own data logic (split and seed choices); library code is versioned by code_version
 MODEL_ROWS: dict[str, tuple[str, str]] = {  # kind -> (paper row, paper model name)
     "baseline": ("h", "Baseline (no Transformer)"),
     "unet": ("i", "U-Net"),
@@ -62,6 +67,7 @@ MODEL_ROWS: dict[str, tuple[str, str]] = {  # kind -> (paper row, paper model na
 EVAL_SPLITS: dict[str, str] = {"train": "fit", "unseen": "val_unseen"}  # table column prefix -> data split
 METRICS = ("abs_delta", "pct_open", "chamfer", "hausdorff")
 TABLE3_COLUMNS = ("row", "model") + tuple(f"{p}_{m}" for p in EVAL_SPLITS for m in METRICS)
+STD_SUFFIX = "_std"
 
 
 @dataclass(frozen=True)
@@ -79,6 +85,9 @@ class Table3Config:
     open_tolerance_pts: float = 2.0  # "as open as the baseline": %Open >= baseline - this
     distance_tolerance_m: float = 0.005  # "lower or equal" distances: <= baseline + this (equal at 2 decimals)
     num_threads: int = 1  # torch intra-op threads for the whole run (1: robust on a shared 2-core machine; 0 = leave as is)
+    max_calib_houses: int = 24  # cap on the calibration houses (0 = no cap)
+    train_eval_nodes: int = 3000  # the "train" columns on the nodes of seeded whole fit houses, >= this many (0 = all)
+    n_resamples: int = 10_000  # paired bootstrap of the claims (EXPERIMENTS.md §6)
 
     def __post_init__(self) -> None:
         """Validate model kinds and the calibration share."""
@@ -89,45 +98,7 @@ class Table3Config:
             raise ValueError(f"Table3Config.calib_fraction must be in [0, 1), got {self.calib_fraction}")
 
 
-# ------------------------------------------------------------------------------------------------ houses / sources
-class Houses:
-    """Scene, NavMesh and Renderer of each scene id, built on first use (renderers: only the latest few kept)."""
-
-    def __init__(self, loader: Callable[[str], Any], agent: AgentConfig = R2R_AGENT, env_cfg: EnvConfig = EnvConfig(),
-                 max_renderers: int = 1):
-        self.loader, self.agent, self.env_cfg, self.max_renderers = loader, agent, env_cfg, max_renderers
-        self._scenes: dict[str, Any] = {}
-        self._navmeshes: dict[str, NavMesh] = {}
-        self._renderers: OrderedDict[str, Any] = OrderedDict()
-
-    def scene(self, scene_id: str) -> Any:
-        """The Scene of an id."""
-        if scene_id not in self._scenes:
-            self._scenes[scene_id] = self.loader(scene_id)
-        return self._scenes[scene_id]
-
-    def navmesh(self, scene_id: str) -> NavMesh:
-        """The NavMesh of a scene for the agent."""
-        if scene_id not in self._navmeshes:
-            self._navmeshes[scene_id] = NavMesh(self.scene(scene_id), self.agent, self.env_cfg.navmesh_cell)
-        return self._navmeshes[scene_id]
-
-    def renderer(self, scene_id: str) -> Any:
-        """The panorama Renderer of a scene at the profile's resolution."""
-        from vlnrepro.environment.renderer import Renderer, RenderConfig
-
-        if scene_id not in self._renderers:
-            self._renderers[scene_id] = Renderer(self.scene(scene_id), RenderConfig.from_env(self.env_cfg))
-            while len(self._renderers) > max(self.max_renderers, 1):
-                self._renderers.popitem(last=False)
-        self._renderers.move_to_end(scene_id)
-        return self._renderers[scene_id]
-
-    def render_panorama(self, scene_id: str, position: np.ndarray, heading: float) -> dict[str, np.ndarray]:
-        """RGB-D panorama at the agent's camera height."""
-        return self.renderer(scene_id).render_panorama(position, heading, self.agent.camera_height)
-
-
+# ------------------------------------------------------------------------------------------------ sources
 @dataclass(frozen=True, eq=False)
 class Table3Sources:
     """Inputs of the experiment: graphs per split ('fit', 'calib', 'val_unseen'), houses, and a feature function."""
@@ -137,62 +108,54 @@ class Table3Sources:
     feature_fn: FeatureFn  # (scene id, position, heading) -> {'rgb': (12, Drgb), 'depth': (12, Ddepth)}
     feature_id: str  # identity of the features (encoder version, render settings) for cache keys
     dims: Mapping[str, int]  # {'rgb': Drgb, 'depth': Ddepth}
+    recipe: tuple[Any, ...] | None = None  # (profile, cache_dir, seed, cfg): rebuilds these sources in a worker process
+    workers: int = 1  # processes for data and training when a recipe is set
 
 
-def split_calibration(train_ids: Sequence[str], fraction: float, seed: int) -> tuple[list[str], list[str]]:
-    """Seeded split of the train houses into (fit, calibration); calibration gets round(fraction*n) >= 1 when n >= 2."""
+def split_calibration(train_ids: Sequence[str], fraction: float, seed: int, max_houses: int = 0) -> tuple[list[str], list[str]]:
+    """Seeded split of the train houses into (fit, calibration); calibration gets round(fraction*n) >= 1 when n >= 2
+    (at most max_houses when > 0)."""
     ids = sorted(train_ids)
     n_cal = 0 if len(ids) < 2 or fraction <= 0 else min(len(ids) - 1, max(1, round(fraction * len(ids))))
+    n_cal = min(n_cal, max_houses) if max_houses > 0 else n_cal
     rng = np.random.default_rng([seed, zlib.crc32(b"table3-calibration")])
     cal = set(rng.choice(ids, size=n_cal, replace=False).tolist()) if n_cal else set()
     return [s for s in ids if s not in cal], [s for s in ids if s in cal]
 
 
-def depth_encoder_path(cache_dir: str | Path, seed: int) -> Path:
-    """Where the profile's pretrained depth encoder is kept under a cache folder."""
-    return Path(cache_dir) / "encoders" / f"depth_encoder_seed{seed}.pt"
-
-
-def profile_encoder(profile: Profile, cache_dir: str | Path, seed: int, scene_loader: Callable[[str], Any] | None = None) -> Any:
-    """The frozen PanoramaEncoder of a profile: ImageNet RGB + depth ResNet pretrained on its train houses (cached)."""
-    from vlnrepro.encoders import PanoramaEncoder, RGBEncoder, load_depth_encoder, pretrain_depth_encoder
-    from vlnrepro.scenes import benchmark_scene_ids
-
-    path = depth_encoder_path(cache_dir, seed)
-    train_ids = benchmark_scene_ids(profile.scenes)["train"]
-    record = pretrain_depth_encoder(profile, train_ids, path, seed, scene_loader=scene_loader,
-                                    scene_cache_dir=Path(cache_dir) / "scenes")
-    if not record.get("complete"):
-        raise RuntimeError(f"{path}: depth-encoder pretraining did not complete ({record.get('steps')} steps)")
-    return PanoramaEncoder(RGBEncoder(), load_depth_encoder(path))
-
-
 def benchmark_sources(profile: Profile, cache_dir: str | Path, seed: int, cfg: Table3Config = Table3Config()) -> Table3Sources:
-    """The profile's benchmark houses, constructed graphs, frozen encoders and cached panorama features."""
+    """The profile's benchmark houses (+ predictor-only train houses), constructed graphs, frozen encoders, cached features."""
     from vlnrepro.encoders import FeatureCache, cached_panorama_features
     from vlnrepro.graphs.benchmark import benchmark_graphs, cache_key
     from vlnrepro.graphs.construction import ConstructionConfig
     from vlnrepro.graphs.synthesis import RawGraphConfig
     from vlnrepro.scenes import HouseConfig, benchmark_scene_ids, get_scene
+    from vlnrepro.scenes.benchmark import predictor_train_ids
 
     cache_dir = Path(cache_dir)
-    graphs = benchmark_graphs(profile, cache_dir, seed)
-    ids = benchmark_scene_ids(profile.scenes)
-    fit, calib = split_calibration(ids["train"], cfg.calib_fraction, seed)
-    by_split = {"fit": fit, "calib": calib, "val_unseen": sorted(ids["val_unseen"])}
+    pool = predictor_train_ids(profile.scenes, profile.predictor.train_houses)
+    unseen = sorted(benchmark_scene_ids(profile.scenes)["val_unseen"])
+    workers = max(1, profile.predictor.workers)
+    graphs = benchmark_graphs(profile, cache_dir, seed, scene_ids={"train": pool, "val_unseen": unseen}, workers=workers)
+    fit, calib = split_calibration(pool, cfg.calib_fraction, seed, cfg.max_calib_houses)
+    by_split = {"fit": fit, "calib": calib, "val_unseen": unseen}
     house_cfg = HouseConfig.from_profile(profile.scenes)
     houses = Houses(lambda sid: get_scene(sid, cache_dir / "scenes", house_cfg), R2R_AGENT, profile.env)
     encoder = profile_encoder(profile, cache_dir, seed, houses.scene)
     env = profile.env
-    fcache = FeatureCache(cache_dir / "features", encoder.version, (env.rgb_res, env.depth_res), R2R_AGENT.camera_height)
+    render_code = code_version(*FEATURE_CODE)
+    fcache = FeatureCache(cache_dir / "features" / render_code, encoder.version, (env.rgb_res, env.depth_res), R2R_AGENT.camera_height)
 
     def feature_fn(scene_id: str, position: np.ndarray, heading: float) -> Mapping[str, np.ndarray]:
         return cached_panorama_features(fcache, encoder, lambda p, h: houses.render_panorama(scene_id, p, h), scene_id, position, heading)
 
     graph_key = cache_key(profile, seed, RawGraphConfig(), ConstructionConfig(), R2R_AGENT)
-    feature_id = f"{encoder.version}|{fcache.context}|{asdict(env)}|graphs {graph_key}"
+    feature_id = f"{encoder.version}|{fcache.context}|{asdict(env)}|graphs {graph_key}|code {render_code}"
     return Table3Sources({s: {sid: graphs[sid]["habitat"] for sid in sids} for s, sids in by_split.items()},
-                         houses, feature_fn, feature_id, encoder.dims)
+                         houses, feature_fn, feature_id, encoder.dims, (profile, str(cache_dir), seed, cfg), workers)
+
+
+FEATURE_CODE = ("vlnrepro.encoders.features", "vlnrepro.encoders.rgb", "vlnrepro.encoders.depth", "vlnrepro.environment.renderer")
 
 
 # ------------------------------------------------------------------------------------------------ data
@@ -200,12 +163,7 @@ def graphs_fingerprint(graphs: Mapping[str, Any]) -> str:
     """Content hash of graphs: node ids, positions (mm) and edges, per scene."""
     h = hashlib.sha256()
     for sid in sorted(graphs):
-        g = graphs[sid]
-        h.update(f"#{sid}".encode())
-        for n in sorted(g.nodes, key=str):
-            h.update(f"|{n}:{np.round(np.asarray(g.nodes[n]['position'], float) * 1000).astype(int).tolist()}".encode())
-        for a, b in sorted(tuple(sorted((str(a), str(b)))) for a, b in g.edges):
-            h.update(f"|{a}-{b}".encode())
+        h.update(f"#{sid}:{graph_fingerprint(graphs[sid])}".encode())
     return h.hexdigest()[:16]
 
 
@@ -214,43 +172,87 @@ def split_seed(seed: int, split: str) -> int:
     return int(np.random.SeedSequence([seed, zlib.crc32(split.encode())]).generate_state(1)[0])
 
 
+_WORKER: dict[str, Table3Sources] = {}  # a worker process's own sources (set by _init_worker; empty in the notebook)
+
+
+def _init_worker(recipe: tuple[Any, ...]) -> None:
+    """Worker-process initializer: rebuild the sources from their recipe (all parts come from the caches)."""
+    import torch
+
+    torch.set_num_threads(1)
+    profile, cache_dir, seed, cfg = recipe
+    _WORKER["sources"] = benchmark_sources(profile, cache_dir, seed, cfg)
+
+
+def _house_job(scene_id: str, split: str, runs_root: str) -> None:
+    """Worker job: one house's predictor data into the run cache."""
+    src = _WORKER["sources"]
+    _house_data(src, split, scene_id, src.recipe[3], RunCache(runs_root), src.recipe[2])
+
+
+def _house_data(sources: Table3Sources, split: str, sid: str, cfg: Table3Config, runs: RunCache, seed: int) -> PredictorData | None:
+    """One house's data (cached)."""
+    graph = sources.graphs[split][sid]
+    return build_house_data(sid, graph, sources.feature_fn, sources.houses.navmesh(sid), cfg.target, cfg.random_heading,
+                            seed, runs, sources.feature_id)
+
+
+def _house_specs(sources: Table3Sources, split: str, cfg: Table3Config, seed: int) -> list[dict[str, Any]]:
+    """Specs of a split's houses, in id order."""
+    graphs = sources.graphs.get(split, {})
+    return [house_data_spec(sid, graphs[sid], sources.feature_id, cfg.target, cfg.random_heading, seed) for sid in sorted(graphs)]
+
+
 def split_data(sources: Table3Sources, split: str, cfg: Table3Config, runs: RunCache, seed: int,
                progress: bool = True) -> PredictorData | None:
-    """Predictor data (features, targets) of every usable node of a split's graphs, via the run cache; None if empty."""
+    """Predictor data (features, targets) of every usable node of a split's graphs, house by house via the run cache
+    (missing houses built in sources.workers processes when the sources have a recipe); None if empty."""
     graphs = sources.graphs.get(split, {})
     if not graphs:
         return None
-    spec = {"what": "table3/predictor_data", "version": PIPELINE_VERSION, "split": split, "graphs": graphs_fingerprint(graphs),
-            "features": sources.feature_id, "target": asdict(cfg.target), "random_heading": cfg.random_heading,
-            "seed": split_seed(seed, split)}
-
-    def run(run_dir: Path) -> dict[str, Any]:
-        ray_fns = {sid: navmesh_ray_fn(sources.houses.navmesh(sid), cfg.target) for sid in graphs}
-        data = build_predictor_data(graphs, sources.feature_fn, ray_fns, cfg.target, seed=spec["seed"],
-                                    random_heading=cfg.random_heading, progress=progress)
-        data.save(run_dir / DATA_FILE)
-        return {"n_nodes": len(data), "scenes": sorted(graphs), "fingerprint": data.fingerprint()}
-
-    runs.get_or_run(spec, run)
-    return PredictorData.load(runs.run_dir(spec) / DATA_FILE)
+    ids = sorted(graphs)
+    specs = _house_specs(sources, split, cfg, seed)
+    missing = [sid for sid, spec in zip(ids, specs) if not runs.has(spec)]
+    if sources.recipe is not None and sources.workers > 1 and len(missing) > 1:
+        run_parallel([(_house_job, (sid, split, str(runs.root))) for sid in missing], sources.workers,
+                     f"predictor data {split}", _init_worker, (sources.recipe,))
+    parts = [_house_data(sources, split, sid, cfg, runs, seed) for sid in tqdm(ids, desc=f"predictor data {split}",
+                                                                               disable=not progress, leave=False)]
+    return concat_split(parts, specs, runs)
 
 
 # ------------------------------------------------------------------------------------------------ training
 def run_spec(kind: str, train_cfg: PredictorTrainConfig, seed: int, fit: PredictorData, calib: PredictorData | None) -> dict[str, Any]:
     """Full spec of one training run (the RunCache key)."""
-    return {"what": "table3/predictor_run", "version": PIPELINE_VERSION, "kind": kind, "train_cfg": asdict(train_cfg),
-            "seed": seed, "train": fit.fingerprint(), "val": calib.fingerprint() if calib is not None else None}
+    return train_spec(kind, train_cfg, seed, fit, calib)
+
+
+def train_all(kinds: Sequence[str], seeds: Sequence[int], fit: PredictorData, calib: PredictorData | None,
+              train_cfg: PredictorTrainConfig, runs: RunCache, progress: bool = True, workers: int = 1,
+              data_paths: tuple[Path, Path | None] | None = None) -> tuple[dict[tuple[str, int], nn.Module], dict[tuple[str, int], dict[str, Any]]]:
+    """Train (or load) each (kind, seed): {(kind, seed): best model (eval mode)}, {(kind, seed): training record}.
+
+    With workers > 1 and data_paths (where fit / calib are stored), missing runs train in worker processes first."""
+    keys = [(k, s) for s in seeds for k in kinds]
+    specs = {key: run_spec(key[0], train_cfg, key[1], fit, calib) for key in keys}
+    missing = [key for key in keys if not runs.has(specs[key])]
+    if workers > 1 and data_paths is not None and len(missing) > 1:
+        fit_path, calib_path = data_paths
+        run_parallel([(train_job, (k, train_cfg, s, specs[(k, s)], str(runs.root), str(fit_path),
+                                   str(calib_path) if calib_path else None)) for k, s in missing], workers, "predictor training")
+    models, records = {}, {}
+    for key in keys:
+        kind, s = key
+        records[key] = runs.get_or_run(specs[key], lambda d, k=kind, s=s: train_predictor(k, fit, calib, train_cfg, d, s, progress=progress))
+        models[key], _, _ = load_model(runs.run_dir(specs[key]) / "best.pt")
+    return models, records
 
 
 def train_models(kinds: Sequence[str], fit: PredictorData, calib: PredictorData | None, train_cfg: PredictorTrainConfig,
                  runs: RunCache, seed: int, progress: bool = True) -> tuple[dict[str, nn.Module], dict[str, dict[str, Any]]]:
-    """Train (or load) each kind: {kind: best model (eval mode)}, {kind: training record}."""
-    models, records = {}, {}
-    for kind in kinds:
-        spec = run_spec(kind, train_cfg, seed, fit, calib)
-        records[kind] = runs.get_or_run(spec, lambda d, k=kind: train_predictor(k, fit, calib, train_cfg, d, seed, progress=progress))
-        models[kind], _, _ = load_model(runs.run_dir(spec) / "best.pt")
-    return models, records
+    """Train (or load) each kind with one seed: {kind: best model (eval mode)}, {kind: training record}."""
+    models, records = train_all(kinds, [seed], fit, calib, train_cfg, runs, progress)
+    return {k: m for (k, _), m in models.items()}, {k: r for (k, _), r in records.items()}
 
 
 # ------------------------------------------------------------------------------------------------ evaluation
@@ -262,16 +264,17 @@ def calibrate(heatmaps: np.ndarray | None, data: PredictorData | None, cfg: Tabl
     return replace(cfg.nms, threshold=best), table
 
 
-def evaluate_models(models: Mapping[str, nn.Module], datasets: Mapping[str, PredictorData | None], houses: Houses,
+def evaluate_models(models: Mapping[Any, nn.Module], datasets: Mapping[str, PredictorData | None], houses: Houses,
                     cfg: Table3Config) -> dict[str, Any]:
-    """Calibrate each model on 'calib', evaluate on the EVAL_SPLITS: nms configs, heatmaps, per-node frames, summaries."""
+    """Calibrate each model (key: kind or (kind, seed)) on 'calib', evaluate on the EVAL_SPLITS: nms configs,
+    heatmaps, per-node frames, summaries, keyed by (model key, split)."""
     out: dict[str, Any] = {"nms": {}, "calibration": {}, "heatmaps": {}, "per_node": {}, "summary": {}}
-    for kind, model in models.items():
+    for key, model in tqdm(models.items(), desc="evaluate predictors", leave=False):
         pred = WaypointPredictor(model, cfg.nms)
         calib = datasets.get("calib")
         calib_hm = pred.heatmaps({"rgb": calib.rgb, "depth": calib.depth}) if calib is not None else None
         nms_cfg, table = calibrate(calib_hm, calib, cfg)
-        out["nms"][kind], out["calibration"][kind] = nms_cfg, table
+        out["nms"][key], out["calibration"][key] = nms_cfg, table
         for split in ["calib", *EVAL_SPLITS.values()]:
             data = datasets.get(split)
             if data is None:
@@ -279,27 +282,55 @@ def evaluate_models(models: Mapping[str, nn.Module], datasets: Mapping[str, Pred
             hm = calib_hm if split == "calib" else pred.heatmaps({"rgb": data.rgb, "depth": data.depth})
             unobstructed = {s: houses.navmesh(s).unobstructed for s in sorted(set(data.scene.tolist()))}
             df, summary = evaluate_heatmaps(hm, data, nms_cfg, unobstructed)
-            out["heatmaps"][(kind, split)], out["per_node"][(kind, split)], out["summary"][(kind, split)] = hm, df, summary
+            out["heatmaps"][(key, split)], out["per_node"][(key, split)], out["summary"][(key, split)] = hm, df, summary
     return out
 
 
-def table3_frame(summaries: Mapping[tuple[str, str], Mapping[str, float]], nms_cfgs: Mapping[str, NMSConfig],
-                 kinds: Sequence[str]) -> pd.DataFrame:
-    """Our Table 3: the paper's columns (rows h, i, j), then signed deltas, thresholds and counts."""
+def train_eval_subset(fit: PredictorData, n: int, seed: int) -> PredictorData:
+    """The fit nodes the "train" columns are measured on: all, or every node of seeded whole houses until >= n nodes
+    (whole houses keep the number of houses to load for %Open small)."""
+    if n <= 0 or n >= len(fit):
+        return fit
+    scenes = np.array(sorted(set(fit.scene.tolist())))
+    order = np.random.default_rng([seed, zlib.crc32(b"table3-train-eval")]).permutation(len(scenes))
+    counts = {sid: int(c) for sid, c in zip(*np.unique(fit.scene, return_counts=True))}
+    chosen, total = set(), 0
+    for i in order:
+        if total >= n:
+            break
+        chosen.add(str(scenes[i]))
+        total += counts[str(scenes[i])]
+    return fit.subset(np.isin(fit.scene, sorted(chosen)))
+
+
+def table3_frame(summaries: Mapping[tuple[Any, str], Mapping[str, float]], nms_cfgs: Mapping[Any, NMSConfig],
+                 kinds: Sequence[str], seeds: Sequence[int] | None = None, counts: Mapping[str, int] | None = None) -> pd.DataFrame:
+    """Our Table 3: the paper's columns (rows h, i, j), each followed by its std over seeds, then signed deltas,
+    thresholds and counts. Summaries / nms are keyed by kind (one seed) or by (kind, seed) with `seeds` given."""
+    keys = {k: ([(k, s) for s in seeds] if seeds is not None else [k]) for k in kinds}
+
+    def values(kind: str, split: str, metric: str) -> np.ndarray:
+        return np.array([float(summaries.get((key, split), {}).get(metric, math.nan)) for key in keys[kind]])
+
     rows = []
     for kind in kinds:
         row: dict[str, Any] = {"row": MODEL_ROWS[kind][0], "model": MODEL_ROWS[kind][1]}
         for prefix, split in EVAL_SPLITS.items():
-            s = summaries.get((kind, split), {})
-            row.update({f"{prefix}_{m}": float(s.get(m, math.nan)) for m in METRICS})
+            for m in METRICS:
+                v = values(kind, split, m)
+                row[f"{prefix}_{m}"] = float(np.mean(v))
+                row[f"{prefix}_{m}{STD_SUFFIX}"] = float(np.std(v, ddof=1)) if len(v) > 1 else math.nan
         for prefix, split in EVAL_SPLITS.items():
-            s = summaries.get((kind, split), {})
-            row[f"{prefix}_signed_delta"] = float(s.get("signed_delta", math.nan))
-            row[f"{prefix}_mean_pred"] = float(s.get("mean_pred", math.nan))
-            row[f"{prefix}_mean_target"] = float(s.get("mean_target", math.nan))
-            row[f"{prefix}_n_nodes"] = int(s.get("n_nodes", 0))
-            row[f"{prefix}_n_empty_pred"] = int(s.get("n_empty_pred", 0))
-        row["nms_threshold"] = float(nms_cfgs[kind].min_score)
+            for m in ("signed_delta", "mean_pred", "mean_target"):
+                row[f"{prefix}_{m}"] = float(np.mean(values(kind, split, m)))
+            row[f"{prefix}_n_nodes"] = int(values(kind, split, "n_nodes")[0]) if len(keys[kind]) else 0
+            row[f"{prefix}_n_empty_pred"] = float(np.mean(values(kind, split, "n_empty_pred")))
+        thr = [float(nms_cfgs[key].min_score) for key in keys[kind]]
+        row["nms_threshold"] = float(np.mean(thr))
+        row["nms_thresholds"] = " ".join(f"{t:g}" for t in thr)
+        row["seeds"] = len(keys[kind])
+        for name, value in (counts or {}).items():
+            row[name] = int(value)
         row["kind"] = kind
         rows.append(row)
     return pd.DataFrame(rows)
@@ -342,19 +373,103 @@ def transformer_claim(table: pd.DataFrame, prefix: str, label: str, cfg: Table3C
                   f"with lower or equal Chamfer and Hausdorff", subs)
 
 
-def table3_claims(table: pd.DataFrame, cfg: Table3Config = Table3Config()) -> list[Claim]:
-    """The paper's two Table 3 claims on val-unseen and on train (a claim that cannot be computed is NOT held)."""
+def table3_claims(table: pd.DataFrame, cfg: Table3Config = Table3Config(),
+                  per_node: Mapping[tuple[Any, str], pd.DataFrame] | None = None, seeds: Sequence[int] | None = None,
+                  seed: int = 0) -> list[Claim]:
+    """The paper's two Table 3 claims on val-unseen and on train (a claim that cannot be computed is NOT held).
+
+    With per-node frames ({((kind, seed), split): frame}) and the seeds, each sub-claim is decided by a paired
+    bootstrap over nodes pooled across seeds (held / not held / inconclusive, with ci95); else on the table's means."""
     checks: dict[str, Callable[[], Claim]] = {}
     for prefix, label in (("unseen", "val-unseen"), ("train", "train")):
-        checks[f"{label}: U-Net closest but least open"] = lambda p=prefix, lb=label: unet_claim(table, p, lb, cfg)
-        checks[f"{label}: Transformer as open as baseline, closer"] = lambda p=prefix, lb=label: transformer_claim(table, p, lb, cfg)
+        if per_node is not None and seeds is not None:
+            split = EVAL_SPLITS[prefix]
+            checks[f"{label}: U-Net closest but least open"] = lambda sp=split, p=prefix, lb=label: bootstrap_unet_claim(
+                per_node, seeds, sp, p, lb, cfg, seed)
+            checks[f"{label}: Transformer as open as baseline, closer"] = lambda sp=split, p=prefix, lb=label: bootstrap_transformer_claim(
+                per_node, seeds, sp, p, lb, cfg, seed)
+        else:
+            checks[f"{label}: U-Net closest but least open"] = lambda p=prefix, lb=label: unet_claim(table, p, lb, cfg)
+            checks[f"{label}: Transformer as open as baseline, closer"] = lambda p=prefix, lb=label: transformer_claim(table, p, lb, cfg)
     return evaluate(checks)
+
+
+def node_ratios(per_node: Mapping[tuple[Any, str], pd.DataFrame], kind: str, seeds: Sequence[int], split: str) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Per node, summed over seeds, the (numerator, denominator) of each Table 3 metric (pooled-over-seeds ratios).
+
+    |Δ|: sum of |Δ| / seeds; Chamfer, Hausdorff: sum over seeds with a prediction / their count; %Open: 100 * open /
+    predicted waypoints. Frames of all seeds must list the same nodes in the same order."""
+    frames = [per_node[((kind, s), split)] for s in seeds]
+    ref = frames[0][["scene", "node"]].to_numpy()
+    for f in frames[1:]:
+        if not np.array_equal(f[["scene", "node"]].to_numpy(), ref):
+            raise ValueError(f"node_ratios: {kind} frames of {split} list different nodes across seeds")
+    out: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    out["abs_delta"] = (sum(f["abs_delta"].to_numpy(float) for f in frames), np.full(len(ref), float(len(frames))))
+    for m in ("chamfer", "hausdorff"):
+        vals = [f[m].to_numpy(float) for f in frames]
+        out[m] = (sum(np.nan_to_num(v, nan=0.0) for v in vals), sum((~np.isnan(v)).astype(float) for v in vals))
+    out["pct_open"] = (100.0 * sum(f["n_open"].to_numpy(float) for f in frames), sum(f["n_pred"].to_numpy(float) for f in frames))
+    return out
+
+
+def _boot(subs: Mapping[str, tuple[Callable[[np.ndarray], np.ndarray], str]], n_units: int, cfg: Table3Config, seed: int,
+          label: str) -> list[Claim]:
+    """Bootstrap claims {name: (margin statistic, detail)} on the same node resamples."""
+    intervals = bootstrap_all({k: v[0] for k, v in subs.items()}, n_units, cfg.n_resamples, seed)
+    return [bootstrap_claim(k, intervals[k], f"{subs[k][1]}; {n_units} nodes") for k in subs]
+
+
+def _stat(r: tuple[np.ndarray, np.ndarray]) -> Callable[[np.ndarray], np.ndarray]:
+    """Ratio statistic of a (numerator, denominator) pair."""
+    return ratio(*r)
+
+
+def bootstrap_unet_claim(per_node: Mapping[tuple[Any, str], pd.DataFrame], seeds: Sequence[int], split: str, prefix: str,
+                         label: str, cfg: Table3Config, seed: int) -> Claim:
+    """'U-Net closest to the targets but least open', each part by paired bootstrap over nodes (seeds pooled)."""
+    r = {k: {m: _stat(v) for m, v in node_ratios(per_node, k, seeds, split).items()} for k in ("baseline", "unet", "transformer")}
+    point = {k: {m: float(f(np.arange(len(per_node[((k, seeds[0]), split)]))[None])[0]) for m, f in r[k].items()} for k in r}
+    dtol = cfg.distance_tolerance_m
+    closer = lambda m: lambda idx: np.minimum(r["baseline"][m](idx), r["transformer"][m](idx)) + dtol - r["unet"][m](idx)  # noqa: E731
+    subs = {f"Chamfer U-Net <= min(others) + {dtol:g} [m]": (closer("chamfer"), _pts(point, "chamfer", "unet", ("baseline", "transformer"))),
+            f"Hausdorff U-Net <= min(others) + {dtol:g} [m]": (closer("hausdorff"), _pts(point, "hausdorff", "unet", ("baseline", "transformer"))),
+            "%Open U-Net < min(others) [pts]": (lambda idx: np.minimum(r["baseline"]["pct_open"](idx), r["transformer"]["pct_open"](idx))
+                                                 - r["unet"]["pct_open"](idx), _pts(point, "pct_open", "unet", ("baseline", "transformer")))}
+    n = len(per_node[(("unet", seeds[0]), split)])
+    return all_of(f"{label}: U-Net is closest to the targets (lowest Chamfer and Hausdorff) but least open (lowest %Open)",
+                  _boot(subs, n, cfg, seed, label), id=f"T3.unet.{prefix}")
+
+
+def bootstrap_transformer_claim(per_node: Mapping[tuple[Any, str], pd.DataFrame], seeds: Sequence[int], split: str, prefix: str,
+                                label: str, cfg: Table3Config, seed: int) -> Claim:
+    """'Transformer as open as the baseline with lower or equal Chamfer and Hausdorff', by paired bootstrap over nodes."""
+    r = {k: {m: _stat(v) for m, v in node_ratios(per_node, k, seeds, split).items()} for k in ("baseline", "transformer")}
+    point = {k: {m: float(f(np.arange(len(per_node[((k, seeds[0]), split)]))[None])[0]) for m, f in r[k].items()} for k in r}
+    tol, dtol = cfg.open_tolerance_pts, cfg.distance_tolerance_m
+    subs = {f"%Open Transformer > baseline - {tol:g} [pts]": (lambda idx: r["transformer"]["pct_open"](idx) - r["baseline"]["pct_open"](idx) + tol,
+                                                             _pts(point, "pct_open", "transformer", ("baseline",))),
+            f"Chamfer Transformer <= baseline + {dtol:g} [m]": (lambda idx: r["baseline"]["chamfer"](idx) + dtol - r["transformer"]["chamfer"](idx),
+                                                               _pts(point, "chamfer", "transformer", ("baseline",))),
+            f"Hausdorff Transformer <= baseline + {dtol:g} [m]": (lambda idx: r["baseline"]["hausdorff"](idx) + dtol - r["transformer"]["hausdorff"](idx),
+                                                                 _pts(point, "hausdorff", "transformer", ("baseline",)))}
+    n = len(per_node[(("transformer", seeds[0]), split)])
+    return all_of(f"{label}: Transformer as open as the baseline (%Open within {tol:g} pts or higher) "
+                  f"with lower or equal Chamfer and Hausdorff", _boot(subs, n, cfg, seed, label), id=f"T3.transformer.{prefix}")
+
+
+def _pts(point: Mapping[str, Mapping[str, float]], metric: str, kind: str, others: Sequence[str]) -> str:
+    """'unet 0.612 vs baseline 0.640, transformer 0.633' (pooled point estimates)."""
+    return f"{kind} {point[kind][metric]:.3f} vs " + ", ".join(f"{o} {point[o][metric]:.3f}" for o in others)
 
 
 # ------------------------------------------------------------------------------------------------ result + entry points
 @dataclass(eq=False)
 class Table3Result:
-    """Everything the notebook shows: our table, claims, data, heatmaps, per-node metrics, training records."""
+    """Everything the notebook shows: our table, claims, data, heatmaps, per-node metrics, training records.
+
+    models / records / nms / calibration / heatmaps / per_node are those of the first training seed (figures);
+    seed_* hold every (kind, seed)."""
 
     table: pd.DataFrame
     claims: list[Claim]
@@ -368,6 +483,9 @@ class Table3Result:
     sources: Table3Sources
     config: Table3Config
     timings: dict[str, float]
+    seeds: list[int] = field(default_factory=list)
+    seed_records: dict[tuple[str, int], dict[str, Any]] = field(default_factory=dict)
+    seed_per_node: dict[tuple[tuple[str, int], str], pd.DataFrame] = field(default_factory=dict)
 
     def predictor(self, kind: str) -> WaypointPredictor:
         """A predictor of one kind with its calibrated NMS."""
@@ -378,50 +496,73 @@ class Table3Result:
         return peaks_polar(nms(self.heatmaps[(kind, split)][i], self.nms[kind]))
 
     def figures(self) -> dict[str, float]:
-        """Headline numbers for figures.json (stable keys, e.g. 'unseen_chamfer_transformer')."""
+        """Headline numbers for figures.json (stable keys, e.g. 'unseen_chamfer_transformer'; means over seeds)."""
         out: dict[str, float] = {}
         for _, r in self.table.iterrows():
             for prefix in EVAL_SPLITS:
                 for m in (*METRICS, "signed_delta"):
                     out[f"{prefix}_{m}_{r['kind']}"] = float(r[f"{prefix}_{m}"])
+                for m in METRICS:
+                    out[f"{prefix}_{m}_std_{r['kind']}"] = float(r[f"{prefix}_{m}{STD_SUFFIX}"])
             out[f"nms_threshold_{r['kind']}"] = float(r["nms_threshold"])
             out[f"best_epoch_{r['kind']}"] = float(self.records[r["kind"]].get("best_epoch") or 0)
         for split, data in self.datasets.items():
             out[f"n_nodes_{split}"] = float(len(data)) if data is not None else 0.0
+        out["n_seeds"] = float(len(self.seeds))
         out.update({f"seconds_{k}": float(v) for k, v in self.timings.items()})
         return out
 
 
 def run_table3(sources: Table3Sources, train_cfg: PredictorTrainConfig, cache_dir: str | Path, seed: int,
-               cfg: Table3Config = Table3Config(), progress: bool = True) -> Table3Result:
-    """The experiment on given sources: data per split, training of cfg.kinds, calibration, evaluation, table, claims."""
+               cfg: Table3Config = Table3Config(), progress: bool = True, seeds: Sequence[int] | None = None) -> Table3Result:
+    """The experiment on given sources: data per split, training of cfg.kinds with each of `seeds` (default [seed]),
+    calibration, evaluation, table (mean and std over seeds), claims (paired bootstrap over nodes, seeds pooled)."""
     with torch_threads(cfg.num_threads):
-        return _run_table3(sources, train_cfg, cache_dir, seed, cfg, progress)
+        return _run_table3(sources, train_cfg, cache_dir, seed, cfg, progress, list(seeds) if seeds else [seed])
 
 
 def _run_table3(sources: Table3Sources, train_cfg: PredictorTrainConfig, cache_dir: str | Path, seed: int,
-                cfg: Table3Config, progress: bool) -> Table3Result:
+                cfg: Table3Config, progress: bool, seeds: list[int]) -> Table3Result:
     """Body of run_table3 (see there)."""
     runs = RunCache(Path(cache_dir) / "runs")
     timings: dict[str, float] = {}
     datasets: dict[str, PredictorData | None] = {}
+    specs = {}
     for split in ("fit", "calib", "val_unseen"):
         t = time.perf_counter()
         datasets[split] = split_data(sources, split, cfg, runs, seed, progress)
+        specs[split] = _house_specs(sources, split, cfg, seed)
         timings[f"data_{split}"] = time.perf_counter() - t
     if datasets["fit"] is None:
         raise ValueError("run_table3: no training graphs (sources.graphs['fit'] is empty)")
     t = time.perf_counter()
-    models, records = train_models(cfg.kinds, datasets["fit"], datasets["calib"], train_cfg, runs, seed, progress)
+    paths = (split_data_path(runs, specs["fit"]), split_data_path(runs, specs["calib"]) if datasets["calib"] is not None else None)
+    models, records = train_all(cfg.kinds, seeds, datasets["fit"], datasets["calib"], train_cfg, runs, progress,
+                                sources.workers if sources.recipe is not None else 1, paths)
     timings["train_call"] = time.perf_counter() - t
-    timings.update({f"train_{k}": float(r.get("train_seconds", 0.0)) for k, r in records.items()})
+    timings.update({f"train_{k}_s{s}": float(r.get("train_seconds", 0.0)) for (k, s), r in records.items()})
     t = time.perf_counter()
-    ev = evaluate_models(models, datasets, sources.houses, cfg)
+    eval_sets = {**datasets, "fit": train_eval_subset(datasets["fit"], cfg.train_eval_nodes, seed)}
+    ev = evaluate_models(models, eval_sets, sources.houses, cfg)
     timings["evaluate"] = time.perf_counter() - t
-    table = table3_frame(ev["summary"], ev["nms"], cfg.kinds)
-    claims = table3_claims(table, cfg)
-    return Table3Result(table, claims, datasets, models, records, ev["nms"], ev["calibration"], ev["heatmaps"],
-                        ev["per_node"], sources, cfg, timings)
+    counts = {"train_nodes": len(datasets["fit"]), "train_houses": len(sources.graphs.get("fit", {})),
+              "unseen_houses": len(sources.graphs.get("val_unseen", {})),
+              "unseen_nodes": len(datasets["val_unseen"]) if datasets["val_unseen"] is not None else 0,
+              "train_eval_nodes": len(eval_sets["fit"])}
+    table = table3_frame(ev["summary"], ev["nms"], cfg.kinds, seeds, counts)
+    t = time.perf_counter()
+    claims = table3_claims(table, cfg, ev["per_node"], seeds, seed)
+    timings["claims"] = time.perf_counter() - t
+    first = seeds[0]
+    pick = lambda d: {k: v for (k, s), v in d.items() if s == first}  # noqa: E731
+    pick2 = lambda d: {(k, sp): v for ((k, s), sp), v in d.items() if s == first}  # noqa: E731
+    return Table3Result(table, claims, datasets, pick(models), pick(records), pick(ev["nms"]), pick(ev["calibration"]),
+                        pick2(ev["heatmaps"]), pick2(ev["per_node"]), sources, cfg, timings, seeds, records, ev["per_node"])
+
+
+def training_seeds(profile: Profile, seed: int) -> list[int]:
+    """The predictor training seeds of a profile: seed, seed + 1, ... (predictor.seeds of them)."""
+    return [seed + i for i in range(max(1, profile.predictor.seeds))]
 
 
 def table3(profile: Profile | str, data_root: str | Path, output_dir: str | Path, seed: int,
@@ -436,9 +577,25 @@ def table3(profile: Profile | str, data_root: str | Path, output_dir: str | Path
         sources = benchmark_sources(prof, cache_dir, seed, cfg)
     t_sources = time.perf_counter() - t
     train_cfg = PredictorTrainConfig.from_profile(prof, sources.dims["rgb"], sources.dims["depth"])
-    result = run_table3(sources, train_cfg, cache_dir, seed, cfg, progress)
+    result = run_table3(sources, train_cfg, cache_dir, seed, cfg, progress, training_seeds(prof, seed))
     result.timings = {"sources": t_sources, **result.timings}
+    export_agent_predictor(result, cache_dir / "predictor")
     return result
+
+
+AGENT_PREDICTOR_KIND = "transformer"  # the paper's agents use its Transformer predictor
+
+
+def export_agent_predictor(result: Table3Result, folder: str | Path) -> Path:
+    """Export the Transformer of the first training seed with its calibrated NMS for the agents (predictor.api)."""
+    from vlnrepro.predictor.api import export_predictor
+
+    kind = AGENT_PREDICTOR_KIND
+    rec = result.records[kind]
+    model_cfg = PredictorModelConfig.from_dict(rec["spec"]["cfg"]["model"])
+    provenance = {"seed": result.seeds[0], "best_epoch": rec.get("best_epoch"), "train_spec_hash": rec.get("spec_hash"),
+                  "train_nodes": len(result.datasets["fit"]), "notebook": NOTEBOOK}
+    return export_predictor(folder, result.models[kind], kind, model_cfg, result.nms[kind], provenance)
 
 
 def table_notes(result: Table3Result) -> str:
@@ -446,14 +603,21 @@ def table_notes(result: Table3Result) -> str:
     d = result.datasets
     n = {k: (len(v) if v is not None else 0) for k, v in d.items()}
     houses = {k: len(result.sources.graphs.get(k, {})) for k in d}
-    thr = ", ".join(f"{MODEL_ROWS[k][1]} {c.min_score:g}" for k, c in result.nms.items())
-    how = ("calibrated per model on the calibration houses (minimising |Δ|)" if result.config.calibrate_threshold and d["calib"] is not None
-           else "fixed")
-    return (f"Train columns: {n['fit']} nodes of {houses['fit']} fit houses; val-unseen: {n['val_unseen']} nodes of "
-            f"{houses['val_unseen']} houses; {n['calib']} nodes of {houses['calib']} held-out train houses select the epoch "
-            f"(val MSE) and the NMS threshold. NMS: clean variant, <= {result.config.nms.max_peaks} peaks, "
-            f"+-{result.config.nms.angle_window * 3} deg window; score threshold {how}: {thr}. %Open: straight path unobstructed "
-            f"for the R2R agent (NavMesh.unobstructed). Distances in metres, horizontal plane, bin-centre predictions.")
+    thr = "; ".join(f"{MODEL_ROWS[r['kind']][1]} {r['nms_thresholds']}" for _, r in result.table.iterrows())
+    how = ("calibrated per model and seed on the calibration houses (minimising |Δ|)"
+           if result.config.calibrate_threshold and d["calib"] is not None else "fixed")
+    rec = next(iter(result.records.values()), {})
+    cfg = rec.get("spec", {}).get("cfg", {})
+    n_eval = int(result.table["train_eval_nodes"].iloc[0]) if "train_eval_nodes" in result.table else n["fit"]
+    return (f"Trained on {n['fit']} nodes of {houses['fit']} houses (train columns measured on {n_eval} of them); "
+            f"val-unseen: {n['val_unseen']} nodes of {houses['val_unseen']} houses; {n['calib']} nodes of {houses['calib']} "
+            f"held-out train houses select the epoch (val MSE) and the NMS threshold. Seeds {result.seeds}: every number is "
+            f"the mean over seeds (std beside it); claims by paired bootstrap over nodes, seeds pooled, "
+            f"{result.config.n_resamples} resamples. Training: {cfg.get('epochs')} epochs, batch {cfg.get('batch_size')}, "
+            f"lr {cfg.get('lr')}, rotation augmentation {cfg.get('rotation_augment')}. NMS: clean variant, "
+            f"<= {result.config.nms.max_peaks} peaks, +-{result.config.nms.angle_window * 3} deg window; score threshold {how}: "
+            f"{thr}. %Open: straight path unobstructed for the R2R agent (NavMesh.unobstructed). Distances in metres, "
+            f"horizontal plane, bin-centre predictions.")
 
 
 # ------------------------------------------------------------------------------------------------ figures
@@ -569,3 +733,15 @@ def plot_training_curves(ax: Any, records: Mapping[str, Mapping[str, Any]]) -> A
     ax.set_yscale("log")
     ax.legend(fontsize=7)
     return ax
+
+
+def mean_std_view(table: pd.DataFrame) -> pd.DataFrame:
+    """Our Table 3 for reading: each paper metric as 'mean ± std' over seeds, with the node / house / seed counts."""
+    out = table[["row", "model"]].copy()
+    for col in TABLE3_COLUMNS[2:]:
+        std = table.get(col + STD_SUFFIX, pd.Series([math.nan] * len(table)))
+        out[col] = [f"{m:.2f}" + ("" if not np.isfinite(s) else f" ± {s:.2f}") for m, s in zip(table[col], std)]
+    for col in ("train_nodes", "unseen_houses", "seeds"):
+        if col in table:
+            out[col] = table[col]
+    return out

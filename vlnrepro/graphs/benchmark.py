@@ -11,9 +11,12 @@ from __future__ import annotations
 import hashlib
 import json
 import time
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict
+from functools import partial
+from multiprocessing import get_context
 from pathlib import Path
-from typing import Any
+from typing import Any, Mapping, Sequence
 
 import networkx as nx
 import pandas as pd
@@ -26,7 +29,8 @@ from vlnrepro.graphs.construction import ConstructionConfig, construct_habitat_g
 from vlnrepro.graphs.io import read_habitat_graph, read_mp3d_connectivity, save_habitat_graph, save_mp3d_connectivity
 from vlnrepro.graphs.stats import graph_stats, stats_table
 from vlnrepro.graphs.synthesis import RawGraphConfig, synthesize_raw_graph
-from vlnrepro.io_utils import atomic_write_json, read_json
+from vlnrepro.code_version import code_version
+from vlnrepro.io_utils import atomic_write_json, log_cache_use, read_json
 from vlnrepro.scenes import GENERATOR_VERSION, HouseConfig, benchmark_scene_ids, get_scene
 
 
@@ -34,7 +38,7 @@ def cache_key(profile: Profile, seed: int, raw_cfg: RawGraphConfig, cons_cfg: Co
     """12-hex-digit hash of everything the benchmark graphs depend on."""
     spec = {"raw": raw_cfg.to_dict(), "construction": cons_cfg.to_dict(), "seed": int(seed), "agent": asdict(agent),
             "house": HouseConfig.from_profile(profile.scenes).to_dict(), "generator": GENERATOR_VERSION,
-            "navmesh_cell": profile.env.navmesh_cell}
+            "navmesh_cell": profile.env.navmesh_cell, "code": code_version("vlnrepro.graphs.benchmark")}
     return hashlib.sha256(json.dumps(spec, sort_keys=True, default=list).encode()).hexdigest()[:12]
 
 
@@ -63,26 +67,45 @@ def build_house_graphs(scene_id: str, profile: Profile, seed: int, raw_cfg: RawG
 
 def benchmark_graphs(profile: Profile, cache_dir: str | Path, seed: int = 0, raw_cfg: RawGraphConfig = RawGraphConfig(),
                      cons_cfg: ConstructionConfig = ConstructionConfig(), agent: AgentConfig = R2R_AGENT,
-                     scene_cache: str | Path | None = None) -> dict[str, dict[str, Any]]:
+                     scene_cache: str | Path | None = None, scene_ids: Mapping[str, Sequence[str]] | None = None,
+                     workers: int = 1) -> dict[str, dict[str, Any]]:
     """{scene_id: {"raw", "habitat", "report", "split"}} for all benchmark houses of the profile (cached).
 
-    scene_cache: where houses are cached (default `<cache_dir>/scenes`).
+    scene_cache: where houses are cached (default `<cache_dir>/scenes`); scene_ids: {split: ids} to build instead of
+    the profile's benchmark houses; workers > 1 builds missing houses in that many processes (same files).
     """
     cache_dir = Path(cache_dir)
     folder = cache_dir / "graphs" / cache_key(profile, seed, raw_cfg, cons_cfg, agent)
     scene_cache = cache_dir / "scenes" if scene_cache is None else Path(scene_cache)
-    ids = [(split, sid) for split, sids in benchmark_scene_ids(profile.scenes).items() for sid in sids]
+    by_split = benchmark_scene_ids(profile.scenes) if scene_ids is None else scene_ids
+    ids = [(split, sid) for split, sids in by_split.items() for sid in sids]
+    missing = [(split, sid) for split, sid in ids if not all(p.exists() for p in _paths(folder, sid).values())]
+    log_cache_use(folder.parent, "graphs", folder.name, reused=not missing)
+    job = partial(_build_and_save, folder=folder, profile=profile, seed=seed, raw_cfg=raw_cfg, cons_cfg=cons_cfg,
+                  agent=agent, scene_cache=scene_cache)
+    if workers > 1 and len(missing) > 1:
+        with ProcessPoolExecutor(workers, mp_context=get_context("fork")) as pool:
+            list(tqdm(pool.map(job, missing), total=len(missing), desc="benchmark graphs", leave=False))
+    else:
+        for item in tqdm(missing, desc="benchmark graphs", leave=False):
+            job(item)
     out: dict[str, dict[str, Any]] = {}
-    for split, sid in tqdm(ids, desc="benchmark graphs", leave=False):
+    for split, sid in ids:
         paths = _paths(folder, sid)
-        if not all(p.exists() for p in paths.values()):
-            raw, graph, report = build_house_graphs(sid, profile, seed, raw_cfg, cons_cfg, agent, scene_cache)
-            save_mp3d_connectivity(raw, paths["raw"], default_height=raw_cfg.camera_height)
-            save_habitat_graph(graph, paths["habitat"])
-            atomic_write_json(paths["report"], {**report, "split": split})  # written last: marks the entry complete
         out[sid] = {"raw": read_mp3d_connectivity(paths["raw"]), "habitat": read_habitat_graph(paths["habitat"]),
                     "report": read_json(paths["report"]), "split": split}
     return out
+
+
+def _build_and_save(item: tuple[str, str], folder: Path, profile: Profile, seed: int, raw_cfg: RawGraphConfig,
+                    cons_cfg: ConstructionConfig, agent: AgentConfig, scene_cache: Path) -> None:
+    """Build one house's graphs and write its three cache files (the report last: it marks the entry complete)."""
+    split, sid = item
+    paths = _paths(folder, sid)
+    raw, graph, report = build_house_graphs(sid, profile, seed, raw_cfg, cons_cfg, agent, scene_cache)
+    save_mp3d_connectivity(raw, paths["raw"], default_height=raw_cfg.camera_height)
+    save_habitat_graph(graph, paths["habitat"])
+    atomic_write_json(paths["report"], {**report, "split": split})
 
 
 def construction_report_table(results: dict[str, dict[str, Any]]) -> pd.DataFrame:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -139,3 +140,47 @@ def load_predictor(path: str | os.PathLike, cfg: NMSConfig = NMSConfig()) -> Way
     """Load a WaypointPredictor from a checkpoint."""
     model, _, _ = load_model(path)
     return WaypointPredictor(model, cfg)
+
+
+EXPORT_MODEL, EXPORT_INFO = "predictor.pt", "predictor.json"
+
+
+def export_predictor(folder: str | os.PathLike, model: nn.Module, kind: str, model_cfg: PredictorModelConfig,
+                     nms_cfg: NMSConfig, provenance: dict[str, Any]) -> Path:
+    """Write the predictor the agents use (network + calibrated NMS + where it came from) to folder, atomically."""
+    from dataclasses import asdict
+
+    from vlnrepro.io_utils import atomic_write_json
+
+    folder = Path(folder)
+    save_predictor(folder / EXPORT_MODEL, model, kind, model_cfg)
+    digest = hashlib.sha256((folder / EXPORT_MODEL).read_bytes()).hexdigest()[:16]
+    atomic_write_json(folder / EXPORT_INFO, {"kind": kind, "nms": asdict(nms_cfg), "model_sha256": digest, **provenance})
+    return folder
+
+
+def load_exported_predictor(folder: str | os.PathLike) -> WaypointPredictor:
+    """The predictor written by export_predictor (its calibrated NMS); a clear error when it was not exported."""
+    from vlnrepro.io_utils import read_json
+
+    folder = Path(folder)
+    info_path = folder / EXPORT_INFO
+    if not info_path.exists() or not (folder / EXPORT_MODEL).exists():
+        raise FileNotFoundError(f"{folder}: no exported waypoint predictor; run notebook 03 first "
+                                f"(python -m vlnrepro reproduce --only 03_table3_waypoint_predictors)")
+    info = read_json(info_path)
+    if "nms" not in info or not isinstance(info["nms"], dict):
+        raise DataError(info_path, "nms", "missing or not an object")
+    try:
+        nms_cfg = NMSConfig(**info["nms"])
+    except TypeError as exc:
+        raise DataError(info_path, "nms", str(exc)) from exc
+    return load_predictor(folder / EXPORT_MODEL, nms_cfg)
+
+
+def exported_predictor_id(folder: str | os.PathLike) -> str:
+    """Identity of the exported predictor for cache keys: its checkpoint digest and NMS settings."""
+    from vlnrepro.io_utils import read_json
+
+    info = read_json(Path(folder) / EXPORT_INFO)
+    return f"{info.get('model_sha256')}|{sorted(info.get('nms', {}).items())}"

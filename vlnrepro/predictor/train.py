@@ -46,7 +46,7 @@ class PredictorTrainConfig:
     lr: float = 1e-6
     weight_decay: float = 0.01
     max_train_nodes: int = 0  # 0 = all
-    rotation_augment: bool = False  # roll views / heatmap by a random multiple of 30 deg (not in the paper)
+    rotation_augment: bool = False  # roll views / heatmap by a random multiple of 30 deg (the released training code does)
     select_metric: str = "val_loss"  # one of SELECT_METRICS (lower is better)
     num_threads: int = 0  # torch intra-op threads while training (0 = leave torch's setting)
     model: PredictorModelConfig = field(default_factory=PredictorModelConfig)
@@ -68,6 +68,7 @@ class PredictorTrainConfig:
             batch_size=p.batch_size,
             lr=p.lr,
             max_train_nodes=p.max_train_nodes,
+            rotation_augment=getattr(p, "rotation_augment", False),
             model=model_config_for_profile(profile.name, rgb_dim, depth_dim),
         )
         return cls(**{**{f: getattr(base, f) for f in base.__dataclass_fields__}, **overrides})

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import re
 import zipfile
 from pathlib import Path
 from typing import Any, Sequence
@@ -22,12 +23,21 @@ from vlnrepro.scenes.scene import Material, Scene
 
 FORMAT = "vlnrepro-scene-1"
 GENERIC_SUFFIXES = (".glb", ".gltf", ".obj", ".ply")
+SAFE_STEM = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]*")
 
 
 # --------------------------------------------------------------------------------------------------- saving
-def save_scene(scene: Scene, directory: str | Path, glb: bool = True) -> Path:
-    """Write <id>.npz + <id>.json (lossless) and, if glb, <id>.glb; return the .npz path."""
+def _file_stem(stem: str) -> str:
+    """stem if it is a plain file name (letters, digits, '_', '-', '.'; no separators, not hidden), else ValueError."""
+    if not SAFE_STEM.fullmatch(stem):
+        raise ValueError(f"scene file stem {stem!r} is not a plain file name (pass save_scene(..., stem=...))")
+    return stem
+
+
+def save_scene(scene: Scene, directory: str | Path, glb: bool = True, stem: str | None = None) -> Path:
+    """Write <stem>.npz + <stem>.json (lossless) and, if glb, <stem>.glb (stem: default the scene id); return the .npz path."""
     directory = Path(directory)
+    stem = _file_stem(scene.scene_id if stem is None else stem)
     arrays: dict[str, np.ndarray] = {
         "vertices": np.asarray(scene.mesh.vertices),
         "faces": np.asarray(scene.mesh.faces),
@@ -37,12 +47,12 @@ def save_scene(scene: Scene, directory: str | Path, glb: bool = True) -> Path:
         arrays["face_uv"] = np.asarray(scene.face_uv)
     for k, tex in enumerate(scene.textures):
         arrays[f"texture_{k}"] = np.asarray(tex)
-    npz = atomic_save_npz(directory / f"{scene.scene_id}.npz", **arrays)
+    npz = atomic_save_npz(directory / f"{stem}.npz", **arrays)
     doc = {"format": FORMAT, "scene_id": scene.scene_id, "materials": [dataclasses.asdict(m) for m in scene.materials],
            "n_textures": len(scene.textures), "metadata": scene.metadata}
-    atomic_write_json(directory / f"{scene.scene_id}.json", doc)
+    atomic_write_json(directory / f"{stem}.json", doc)
     if glb:
-        atomic_write_bytes(directory / f"{scene.scene_id}.glb", export_glb(scene))
+        atomic_write_bytes(directory / f"{stem}.glb", export_glb(scene))
     return npz
 
 
@@ -132,15 +142,34 @@ def _load_ours(npz: Path, js: Path) -> Scene:
         raise DataError(npz, "face_material", str(exc)) from exc
 
 
+def stage_config_path(mesh: Path) -> Path:
+    """Habitat's stage config beside a mesh: <stem>.stage_config.json."""
+    return mesh.with_name(f"{mesh.stem}.stage_config.json")
+
+
+def _axis(cfg: Path, doc: dict, key: str, default: list[float]) -> list[float]:
+    """A 3-vector field of a stage config (default when absent), or DataError naming it."""
+    value = doc.get(key, default)
+    ok = isinstance(value, (list, tuple)) and len(value) == 3 and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
+    if not ok or not any(value):
+        raise DataError(cfg, key, f"expected 3 numbers (not all zero), got {value!r}")
+    return [float(v) for v in value]
+
+
+def read_stage_axes(cfg: Path) -> tuple[list[float], list[float]] | None:
+    """(up, front) of a Habitat stage config file (front defaults to -z); None when it has no "up"."""
+    doc = read_json(cfg)
+    if not isinstance(doc, dict):
+        raise DataError(cfg, "<document>", "expected a JSON object")
+    if "up" not in doc:
+        return None
+    return _axis(cfg, doc, "up", [0.0, 1.0, 0.0]), _axis(cfg, doc, "front", [0.0, 0.0, -1.0])
+
+
 def _stage_axes(path: Path) -> tuple[list[float], list[float]] | None:
     """(up, front) from a Habitat <stem>.stage_config.json next to the mesh, if there is one."""
-    cfg = path.with_name(f"{path.stem}.stage_config.json")
-    if not cfg.exists():
-        return None
-    doc = read_json(cfg)
-    if not isinstance(doc, dict) or "up" not in doc:
-        return None
-    return [float(v) for v in doc["up"]], [float(v) for v in doc.get("front", [0.0, 0.0, -1.0])]
+    cfg = stage_config_path(path)
+    return read_stage_axes(cfg) if cfg.exists() else None
 
 
 def axes_rotation(up: Sequence[float], front: Sequence[float]) -> np.ndarray:

@@ -1,0 +1,185 @@
+"""The training engine on a tiny stand-in world: schedule sampling, loss masks, metrics, resume bit-identity, CLI errors."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import networkx as nx
+import numpy as np
+import pytest
+import torch
+
+from vlnrepro import metrics
+from vlnrepro.agents.action_spaces import action_space
+from vlnrepro.agents.types import N_VIEWS, Observation
+from vlnrepro.data.episodes import Episode
+from vlnrepro.environment import R2R_AGENT, Env
+from vlnrepro.io_utils import DataError
+from vlnrepro.scenes import box_room
+from vlnrepro.training import engine, result_files, trainer
+from vlnrepro.training.engine import BatchConfig, run_batch
+from vlnrepro.training.world import EpisodeTask
+
+RGB, DEPTH, VOCAB = 6, 4, 12
+
+
+class TinyWorld:
+    """A 6 x 3 m room, a 4-node line graph, and features that encode the agent's position (stand-in for a profile)."""
+
+    def __init__(self):
+        self.scene = box_room(6.0, 3.0, scene_id="tiny")
+        self.envs: dict[int, Env] = {}
+        self.g = nx.Graph()
+        for i, x in enumerate((0.75, 2.0, 3.5, 5.0)):
+            self.g.add_node(str(i), position=np.array([x, 0.0, 1.5]))
+        for i in range(3):
+            self.g.add_edge(str(i), str(i + 1), weight=float(np.hypot(*(self.g.nodes[str(i)]["position"] - self.g.nodes[str(i + 1)]["position"])[[0, 2]])))
+        self.feature_dims = {"rgb": RGB, "depth": DEPTH}
+        self._navmesh = None
+
+    def env(self, scene_id: str, slot: int = 0) -> Env:
+        if slot not in self.envs:
+            self.envs[slot] = Env(self.scene, R2R_AGENT, navmesh=self._navmesh)
+            self._navmesh = self.envs[slot].navmesh
+        return self.envs[slot]
+
+    def graph(self, scene_id: str, kind):
+        return None if kind is None else self.g
+
+    def observe(self, scene_id: str, env: Env) -> Observation:
+        s = env.state
+        base = np.concatenate([s.position[[0, 2]], [np.cos(s.heading), np.sin(s.heading)]]).astype(np.float32)
+        rgb = np.tile(np.concatenate([base, [1.0, 0.0]]), (N_VIEWS, 1)).astype(np.float32) + np.arange(N_VIEWS)[:, None] * 0.01
+        return Observation(rgb, np.tile(base, (N_VIEWS, 1)), s.position, s.heading)
+
+    def tasks(self, split: str, tokens: str = "words", limit: int = 0) -> list[EpisodeTask]:
+        out = []
+        for i, (a, b) in enumerate([("0", "3"), ("3", "0"), ("1", "3"), ("2", "0")] * 2):
+            start, goal = self.g.nodes[a]["position"], self.g.nodes[b]["position"]
+            heading = 0.5 * np.pi if b > a else -0.5 * np.pi  # facing +x / -x: yaw left of -z
+            rot = np.array([0.0, np.sin(heading / 2), 0.0, np.cos(heading / 2)])
+            ep = Episode(i + 1, i + 1, "tiny", start, rot, "walk", np.zeros(5, np.int64), ((goal, 3.0),), None,
+                         np.stack([start, goal]))
+            toks = np.array([1 + (i % 3), 2, 3, 0, 0], np.int64)
+            out.append(EpisodeTask(ep, goal, np.stack([start, goal]), toks))
+        return out[: limit or None]
+
+    def episode_files(self):
+        return {}
+
+    def predictor(self):
+        raise AssertionError("not used")
+
+
+@pytest.fixture(scope="module")
+def world() -> TinyWorld:
+    return TinyWorld()
+
+
+def spec(**kw) -> trainer.RunSpec:
+    base = trainer.RunSpec("smoke", "r2r", "cma", "graph", epochs=2, batch_size=4, lr=1e-3, max_eval_episodes=4, code="test")
+    return replace(base, **kw)
+
+
+@pytest.fixture(autouse=True)
+def _tiny_policy(monkeypatch):
+    """Tiny networks and a fixed vocabulary for the stand-in world."""
+    from vlnrepro.agents.networks import PolicyConfig
+
+    def cfg(s, w):
+        return PolicyConfig(vocab_size=VOCAB, rgb_dim=RGB, depth_dim=DEPTH, modality_dim=8, word_embedding_dim=8, hidden_dim=16,
+                            no_language=s.variant == "no-language")
+
+    monkeypatch.setattr(trainer, "policy_config", cfg)
+
+
+def test_schedule_sampling_ratio_per_epoch() -> None:
+    assert [trainer.oracle_ratio(0.75, e) for e in (0, 4, 5, 9, 10)] == [0.75, 0.75, 0.75 ** 2, 0.75 ** 2, 0.75 ** 3]
+    assert trainer.oracle_ratio(0.5, 3, decay_every=2) == 0.25
+    assert trainer.RATIOS[("r2r", "vlnbert")] == 0.5 and trainer.RATIOS[("rxr", "vlnbert")] == 0.75
+
+
+def test_oracle_batch_succeeds_and_metrics_equal_vlnrepro_metrics(world) -> None:
+    tasks = world.tasks("val_seen")
+    loss, out = run_batch(tasks, action_space("graph"), world, BatchConfig("oracle"), np.random.default_rng(0))
+    assert loss is None and len(out) == len(tasks)
+    for o, t in zip(out, tasks):
+        assert o.stats["success"] == 1.0 and o.trajectory[-1]["stop"] and not any(e["stop"] for e in o.trajectory[:-1])
+        pos = np.array([e["position"] for e in o.trajectory])
+        env = world.env("tiny")
+        assert o.stats["path_length"] == pytest.approx(metrics.path_length(pos))
+        assert o.stats["ndtw"] == pytest.approx(metrics.ndtw(pos, t.reference))
+        assert o.stats["distance_to_goal"] == pytest.approx(env.geodesic(pos[-1], t.goal))
+    walk = run_batch(tasks[:2], action_space("fixed-select:1"), world, BatchConfig("oracle"), np.random.default_rng(0))[1]
+    for o in walk:  # continuous spaces record every 0.25 m sub-step
+        pos = np.array([e["position"] for e in o.trajectory])
+        assert np.all(np.hypot(*np.diff(pos[:, [0, 2]], axis=0).T) <= 0.25 + 1e-6)
+
+
+def test_training_loss_only_over_active_steps_and_masks(world) -> None:
+    policy = trainer.build_run_policy(spec(), world)
+    tasks = world.tasks("train")[:4]
+    loss, out = run_batch(tasks, action_space("graph"), world, BatchConfig("network", True, 1.0), np.random.default_rng(0), policy)
+    assert loss is not None and torch.isfinite(loss) and loss.requires_grad
+    # with ratio 1 the teacher is executed: every episode succeeds, and episodes of different lengths end on their own
+    assert all(o.stats["success"] == 1.0 for o in out)
+    assert len({o.stats["decisions"] for o in out}) > 1
+    loss.backward()
+    assert all(p.grad is None or torch.isfinite(p.grad).all() for p in policy.parameters())
+
+
+def test_kill_and_resume_is_bit_identical(world, tmp_path) -> None:
+    s = spec()
+    full = trainer.train(s, tmp_path / "a", world, progress=False)
+    part = trainer.train(s, tmp_path / "b", world, progress=False, stop_after=1)
+    assert part == {"complete": False, "epochs_done": 1}
+    resumed = trainer.train(s, tmp_path / "b", world, progress=False)
+    assert full["log"][0]["loss"] == resumed["log"][0]["loss"]
+    strip = lambda log: [{k: v for k, v in r.items() if k != "seconds"} for r in log]  # noqa: E731
+    assert strip(full["log"]) == strip(resumed["log"])
+    a = torch.load(tmp_path / "a" / "last.pt", weights_only=True)["model"]
+    b = torch.load(tmp_path / "b" / "last.pt", weights_only=True)["model"]
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert (tmp_path / "a" / "train_log.csv").read_text().count("\n") == 3
+    assert trainer.train(s, tmp_path / "a", world, progress=False) == full  # finished: never repeated
+
+
+def test_run_folder_refuses_another_spec_and_corrupt_checkpoints(world, tmp_path) -> None:
+    trainer.train(spec(epochs=1), tmp_path / "r", world, progress=False)
+    with pytest.raises(DataError, match="epochs"):
+        trainer.train(spec(epochs=2), tmp_path / "r", world, progress=False)
+    (tmp_path / "r" / "best.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(DataError, match="best.pt"):
+        trainer.load_trained_policy(tmp_path / "r", world)
+
+
+def test_trained_greedy_evaluation_writes_result_files(world, tmp_path) -> None:
+    trainer.train(spec(epochs=1), tmp_path / "r", world, progress=False)
+    s, policy = trainer.load_trained_policy(tmp_path / "r", world)
+    per_ep, agg, preds = trainer.evaluate_tasks(world.tasks("val_unseen"), action_space("graph"), world, policy, None, 4, "r2r",
+                                                progress=False)
+    paths = result_files.write_stats(tmp_path / "r", "val_unseen", per_ep)
+    result_files.write_predictions(tmp_path / "r", "val_unseen", preds)
+    agg2, per2 = result_files.read_stats(tmp_path / "r", "val_unseen")
+    assert set(result_files.STAT_KEYS) <= set(next(iter(per2.values()))) and paths["stats"].exists()
+    assert agg2["success"] == pytest.approx(agg["success"])
+    assert set(result_files.read_predictions(tmp_path / "r", "val_unseen")) == {str(k) for k in per_ep}
+
+
+def test_no_language_variant_ignores_the_instruction(world) -> None:
+    policy = trainer.build_run_policy(spec(variant="no-language"), world)
+    tasks = world.tasks("val_seen")[:2]
+    ctx_a = policy.encode_instruction(torch.tensor([[1, 2, 3, 0]]), torch.tensor([[True, True, True, False]]))
+    ctx_b = policy.encode_instruction(torch.tensor([[4, 5, 6, 7]]), torch.tensor([[True, True, True, True]]))
+    assert torch.equal(ctx_a.words, ctx_b.words) and torch.equal(ctx_a.init_state, ctx_b.init_state)
+    assert len(tasks) == 2
+
+
+def test_spec_names_are_validated() -> None:
+    with pytest.raises(ValueError, match="agent"):
+        spec(agent="gpt")
+    with pytest.raises(ValueError, match="valid|expected|unknown"):
+        spec(actions="teleport-everywhere")
+    assert spec(actions="fixed-select:1").run_id == "r2r-cma-fixed-select:1-s0"
+    assert engine.CONTROL_AGENTS == ("oracle", "random")

@@ -1,0 +1,91 @@
+"""The `train`, benchmark `evaluate` and `inference` commands (VLN-CE's run.py --run-type train|eval|inference)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from vlnrepro.agents.action_spaces import action_space
+from vlnrepro.config import load_profile
+from vlnrepro.training import result_files
+from vlnrepro.training.world import World
+
+PROFILES = ("smoke", "full", "paper")
+
+
+def runs_root(profile: str) -> Path:
+    """Where a profile's runs live: results/<profile>/runs/."""
+    return Path("results") / profile / "runs"
+
+
+def cache_dir(profile: str) -> Path:
+    """A profile's cache folder (as the notebooks use it)."""
+    return Path("results") / profile / "cache"
+
+
+def add_train(sub: argparse._SubParsersAction) -> None:
+    """`train` arguments."""
+    tr = sub.add_parser("train", help="train an agent by imitation learning (resumable; EXPERIMENTS.md §4)")
+    tr.add_argument("--profile", default="smoke", choices=PROFILES)
+    tr.add_argument("--dataset", default="r2r", choices=["r2r", "rxr"])
+    tr.add_argument("--agent", required=True, choices=["cma", "vlnbert"])
+    tr.add_argument("--actions", required=True, help="action space (EXPERIMENTS.md §1)")
+    tr.add_argument("--variant", default="", choices=["", "no-language"])
+    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--epochs", type=int, default=None, help="override the profile's epochs")
+
+
+def train_command(args: argparse.Namespace) -> dict[str, Any]:
+    """Train one run into results/<profile>/runs/<run_id>/."""
+    from dataclasses import replace
+
+    from vlnrepro.training.trainer import run_spec, train
+
+    spec = run_spec(args.profile, args.dataset, args.agent, args.actions, args.variant, args.seed)
+    if args.epochs is not None:
+        spec = replace(spec, epochs=int(args.epochs))
+    world = World(load_profile(args.profile), cache_dir(args.profile), 0, args.dataset)
+    out = runs_root(args.profile) / spec.run_id
+    result = train(spec, out, world)
+    print(f"{spec.run_id}: {out} ({result.get('epochs_done')} epochs, best epoch {result.get('best_epoch')})")
+    return result
+
+
+def evaluate_benchmark(args: argparse.Namespace) -> dict[str, Path]:
+    """Evaluate a trained run or a control agent on a benchmark split; writes the result files (EXPERIMENTS.md §5)."""
+    from vlnrepro.training.trainer import evaluate_tasks, load_trained_policy, tokens_kind
+
+    profile = load_profile(args.profile)
+    policy, agent, dataset = None, args.agent, args.dataset
+    if args.run:
+        run_dir = runs_root(args.profile) / args.run
+        world = World(profile, cache_dir(args.profile), 0, dataset)
+        spec, policy = load_trained_policy(run_dir, world)
+        if spec.dataset != dataset:
+            world = World(profile, cache_dir(args.profile), 0, spec.dataset)
+            spec, policy = load_trained_policy(run_dir, world)
+        agent, dataset, train_actions = "network", spec.dataset, spec.actions
+        tokens = tokens_kind(spec.agent)
+        out = Path(args.out) if args.out else run_dir
+    else:
+        if agent not in ("oracle", "random"):
+            raise ValueError(f"--agent {agent!r}: without --run only the controls oracle | random are evaluated")
+        if not args.actions:
+            raise ValueError("--actions is required with --agent oracle | random")
+        world = World(profile, cache_dir(args.profile), 0, dataset)
+        train_actions, tokens = args.actions, "words"
+        out = Path(args.out) if args.out else runs_root(args.profile) / result_files.run_id(dataset, agent, args.actions, args.seed)
+    eval_actions = args.eval_actions or args.actions or train_actions
+    space = action_space(eval_actions)
+    predictor = world.predictor() if space.needs_predictor else None
+    tasks = world.tasks(args.split, tokens, profile.training.max_episodes_eval)
+    per_episode, _, predictions = evaluate_tasks(tasks, space, world, policy, predictor, profile.training.batch_size, dataset,
+                                                 "network" if policy is not None else agent, args.seed)
+    split = args.split if eval_actions == train_actions else f"{args.split}_{eval_actions}"
+    if not args.run:
+        result_files.write_spec(out, {"agent": agent, "actions": eval_actions, "dataset": dataset, "profile": args.profile,
+                                      "seed": args.seed, "split": args.split})
+    paths = result_files.write_stats(out, split, per_episode)
+    paths["predictions"] = result_files.write_predictions(out, split, predictions)
+    return paths

@@ -1,0 +1,252 @@
+"""Imitation learning of an agent on a profile's benchmark, resumable, with model selection on val_seen.
+
+Per epoch: the train episodes in a seeded order, in batches run side by side (vlnrepro.training.engine.run_batch),
+cross-entropy to the oracle over active episode-steps, AdamW, gradient clipping; schedule sampling executes the
+oracle's action with probability ratio ** (epoch // decay_every + 1) (CMA 0.75, VLN-BERT 0.5, RxR VLN-BERT 0.75).
+After every epoch: greedy evaluation on (a subset of) val_seen, `train_log.csv`, `last.pt` (atomically; resuming
+from it continues the same run bit for bit) and `best.pt` when val_seen SR (then SPL) improves. A finished run
+writes `result.json` and is never repeated. Run folders: `<results>/<profile>/runs/<run_id>/` (EXPERIMENTS.md §5);
+`spec.json` there includes the code version of this trainer, so a stale run under a changed trainer is refused.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import time
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from vlnrepro.agents.action_spaces import action_space
+from vlnrepro.agents.networks import PolicyConfig, build_policy
+from vlnrepro.code_version import code_version
+from vlnrepro.config import Profile, load_profile
+from vlnrepro.io_utils import DataError, atomic_write_json, atomic_write_text, read_json
+from vlnrepro.training import result_files
+from vlnrepro.training.checkpoint import load_checkpoint, restore_numpy, save_checkpoint
+from vlnrepro.training.engine import BatchConfig, run_batch
+from vlnrepro.training.world import World, check_dataset
+
+AGENTS = ("cma", "vlnbert")
+VARIANTS = ("", "no-language")
+RATIOS = {("r2r", "cma"): 0.75, ("r2r", "vlnbert"): 0.5, ("rxr", "cma"): 0.75, ("rxr", "vlnbert"): 0.75}
+TRAINER_CODE = ("vlnrepro.training.trainer", "vlnrepro.training.engine", "vlnrepro.agents.networks", "vlnrepro.agents.cma",
+                "vlnrepro.agents.vlnbert", "vlnrepro.agents.candidates", "vlnrepro.agents.execution", "vlnrepro.agents.oracles")
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """Everything a training run's numbers depend on (hashed into the run cache; written as spec.json)."""
+
+    profile: str
+    dataset: str
+    agent: str
+    actions: str
+    variant: str = ""
+    seed: int = 0
+    epochs: int = 1
+    batch_size: int = 4
+    lr: float = 2.5e-4
+    grad_clip: float = 5.0
+    weight_decay: float = 0.0
+    ratio: float = 0.75
+    decay_every: int = 5
+    max_train_episodes: int = 0  # 0 = all
+    max_eval_episodes: int = 0  # val_seen episodes for model selection (0 = all)
+    code: str = ""
+
+    def __post_init__(self) -> None:
+        """Validate names (errors list the valid ones)."""
+        check_dataset(self.dataset)
+        if self.agent not in AGENTS:
+            raise ValueError(f"agent {self.agent!r}: trainable agents are {AGENTS}")
+        if self.variant not in VARIANTS:
+            raise ValueError(f"variant {self.variant!r}: expected one of {VARIANTS[1:]} or none")
+        action_space(self.actions)
+
+    @property
+    def run_id(self) -> str:
+        """`{dataset}-{agent}-{actions}[-{variant}]-s{seed}` (EXPERIMENTS.md §5)."""
+        return result_files.run_id(self.dataset, self.agent, self.actions, self.seed, self.variant or None)
+
+
+def oracle_ratio(base: float, epoch: int, decay_every: int = 5) -> float:
+    """Probability of executing the oracle's action in an epoch: base ** (epoch // decay_every + 1)."""
+    return float(base) ** (epoch // decay_every + 1)
+
+
+def run_spec(profile: Profile | str, dataset: str, agent: str, actions: str, variant: str = "", seed: int = 0) -> RunSpec:
+    """The spec of a run from the profile's training section (CMA / VLN-BERT learning rates and ratios)."""
+    prof = load_profile(profile) if isinstance(profile, str) else profile
+    t = prof.training
+    lr = t.lr_cma if agent == "cma" else t.lr_vlnbert
+    return RunSpec(prof.name, dataset, agent, actions, variant, seed, t.epochs, t.batch_size, lr,
+                   ratio=RATIOS.get((dataset, agent), 0.75), max_train_episodes=t.max_episodes_train,
+                   max_eval_episodes=t.max_episodes_eval, code=code_version(*TRAINER_CODE))
+
+
+def policy_config(spec: RunSpec, world: World) -> PolicyConfig:
+    """Network sizes for a run (smoke: tiny; otherwise the defaults), sized to the world's features and vocabulary."""
+    dims = world.feature_dims
+    vocab = _vocab_size(world)
+    base = PolicyConfig(vocab_size=vocab, rgb_dim=dims["rgb"], depth_dim=dims["depth"], no_language=spec.variant == "no-language")
+    if spec.profile == "smoke":
+        return replace(base, modality_dim=32, word_embedding_dim=32, hidden_dim=64, bert_cross_layers=1, language_no_grad=True)
+    return base
+
+
+def _vocab_size(world: World) -> int:
+    """Size of the word vocabulary of the dataset's episode files."""
+    from vlnrepro.data.episodes import load_instruction_vocab
+
+    vocab = load_instruction_vocab(world.episode_files()["train"]) or {}
+    return int(vocab.get("num_vocab") or len(vocab.get("word_list", [])) or 1)
+
+
+def tokens_kind(agent: str) -> str:
+    """Which instruction ids an agent reads: word ids (CMA) or WordPiece ids (VLN-BERT)."""
+    return "bert" if agent == "vlnbert" else "words"
+
+
+def build_run_policy(spec: RunSpec, world: World) -> torch.nn.Module:
+    """The run's freshly initialized network (seeded)."""
+    torch.manual_seed(spec.seed)
+    return build_policy(spec.agent, action_space(spec.actions).kind, policy_config(spec, world))
+
+
+def _log_csv(rows: list[dict[str, Any]]) -> str:
+    """train_log.csv text."""
+    buf = io.StringIO()
+    if rows:
+        w = csv.DictWriter(buf, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    return buf.getvalue()
+
+
+def train(spec: RunSpec, run_dir: str | Path, world: World | None = None, progress: bool = True,
+          stop_after: int | None = None) -> dict[str, Any]:
+    """Train (or resume, or return the finished) run into run_dir; returns result.json's content.
+
+    stop_after: stop once this many epochs are done in total (an interruption, for tests)."""
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    spec_doc = asdict(spec)
+    spec_hash = result_files.spec_digest(spec_doc)
+    _check_spec(run_dir, spec_doc, spec_hash)
+    if (run_dir / "result.json").exists():
+        return read_json(run_dir / "result.json")
+    world = world or World(load_profile(spec.profile), Path("results") / spec.profile / "cache", 0, spec.dataset)
+    space = action_space(spec.actions)
+    policy = build_run_policy(spec, world)
+    opt = torch.optim.AdamW([p for p in policy.parameters() if p.requires_grad], lr=spec.lr, weight_decay=spec.weight_decay)
+    rng = np.random.default_rng([spec.seed, 7])
+    log: list[dict[str, Any]] = []
+    epoch0, best = 0, None
+    last = run_dir / "last.pt"
+    if last.exists():
+        ckpt = load_checkpoint(last, spec_hash)
+        policy.load_state_dict(ckpt["model"])
+        opt.load_state_dict(ckpt["optimizer"])
+        torch.set_rng_state(ckpt["torch_rng"])
+        rng, log, epoch0 = restore_numpy(ckpt["numpy_rng"]), list(ckpt["log"]), int(ckpt["epoch"])
+        best = ckpt.get("extra", {}).get("best")
+    predictor = world.predictor() if space.needs_predictor else None
+    tasks = world.tasks("train", tokens_kind(spec.agent), spec.max_train_episodes)
+    val = world.tasks("val_seen", tokens_kind(spec.agent), spec.max_eval_episodes)
+    end = spec.epochs if stop_after is None else min(spec.epochs, stop_after)
+    for epoch in range(epoch0, end):
+        t0 = time.perf_counter()
+        ratio = oracle_ratio(spec.ratio, epoch, spec.decay_every)
+        order = rng.permutation(len(tasks))
+        policy.train()
+        losses = []
+        bar = tqdm(range(0, len(order), spec.batch_size), desc=f"{spec.run_id} epoch {epoch}", leave=False, disable=not progress)
+        for s in bar:
+            batch = [tasks[i] for i in order[s: s + spec.batch_size]]
+            loss, _ = run_batch(batch, space, world, BatchConfig("network", True, ratio, spec.dataset), rng, policy, predictor)
+            if loss is None:
+                continue
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(policy.parameters(), spec.grad_clip)
+            opt.step()
+            losses.append(float(loss.detach()))
+            bar.set_postfix(loss=f"{np.mean(losses):.3f}")
+        stats = evaluate_tasks(val, space, world, policy, predictor, spec.batch_size, spec.dataset, progress=False)[1]
+        row = {"epoch": epoch, "loss": float(np.mean(losses)) if losses else math.nan, "oracle_ratio": ratio,
+               "val_seen_sr": stats["success"], "val_seen_spl": stats["spl"], "seconds": round(time.perf_counter() - t0, 3)}
+        log.append(row)
+        score = (stats["success"] or 0.0, stats["spl"] or 0.0)
+        if best is None or score > tuple(best["score"]):
+            best = {"epoch": epoch, "score": list(score)}
+            save_checkpoint(run_dir / "best.pt", spec_hash=spec_hash, epoch=epoch + 1, model=policy, optimizer=opt, rng=rng, log=log)
+        save_checkpoint(last, spec_hash=spec_hash, epoch=epoch + 1, model=policy, optimizer=opt, rng=rng, log=log,
+                        extra={"best": best})
+        atomic_write_text(run_dir / "train_log.csv", _log_csv(log))
+    if len(log) < spec.epochs:
+        return {"complete": False, "epochs_done": len(log)}
+    result = {"complete": True, "run_id": spec.run_id, "epochs_done": len(log), "best_epoch": best["epoch"] if best else None,
+              "log": log, "spec_hash": spec_hash}
+    atomic_write_json(run_dir / "result.json", result)
+    return result
+
+
+def _check_spec(run_dir: Path, spec_doc: dict[str, Any], spec_hash: str) -> None:
+    """Write spec.json, or refuse a run folder that holds another spec (a changed code version included)."""
+    path = run_dir / "spec.json"
+    if path.exists():
+        old = read_json(path)
+        if result_files.spec_digest(old) != spec_hash:
+            changed = sorted(k for k in set(old) | set(spec_doc) if old.get(k) != spec_doc.get(k))
+            raise DataError(path, changed[0] if changed else "<spec>",
+                            f"this run folder holds another run (differs in {changed}); remove it or use another folder")
+        return
+    result_files.write_spec(run_dir, spec_doc)
+
+
+def load_trained_policy(run_dir: str | Path, world: World, which: str = "best") -> tuple[RunSpec, torch.nn.Module]:
+    """(spec, network in eval mode) of a trained run folder (`best.pt` or `last.pt`, weights_only)."""
+    run_dir = Path(run_dir)
+    spec_path = run_dir / "spec.json"
+    if not spec_path.exists():
+        raise FileNotFoundError(f"{run_dir}: not a run folder (no spec.json); train it with python -m vlnrepro train")
+    doc = read_json(spec_path)
+    try:
+        spec = RunSpec(**doc)
+    except TypeError as exc:
+        raise DataError(spec_path, "<spec>", str(exc)) from exc
+    ckpt = load_checkpoint(run_dir / f"{which}.pt", result_files.spec_digest(doc))
+    policy = build_run_policy(spec, world)
+    try:
+        policy.load_state_dict(ckpt["model"])
+    except RuntimeError as exc:
+        raise DataError(run_dir / f"{which}.pt", "model", f"does not fit the run's network: {exc}") from exc
+    return spec, policy.eval()
+
+
+def evaluate_tasks(tasks: list[Any], space: Any, world: World, policy: torch.nn.Module | None, predictor: Any, batch_size: int,
+                   dataset: str, agent: str = "network", seed: int = 0, progress: bool = True) -> tuple[dict[Any, Any], dict[str, Any], dict[Any, Any]]:
+    """Greedy rollouts of tasks: (per-episode stats, aggregate stats, predictions) — the result files' content."""
+    rng = np.random.default_rng([seed, 11])
+    per_episode, predictions = {}, {}
+    was_training = policy.training if policy is not None else False
+    if policy is not None:
+        policy.eval()
+    bar = tqdm(range(0, len(tasks), batch_size), desc=f"evaluate {space.name}", leave=False, disable=not progress)
+    with torch.no_grad():
+        for s in bar:
+            _, outcomes = run_batch(tasks[s: s + batch_size], space, world, BatchConfig(agent, False, 0.0, dataset), rng, policy, predictor)
+            for o in outcomes:
+                per_episode[o.episode_id] = o.stats
+                predictions[o.episode_id] = o.trajectory
+            bar.set_postfix(SR=f"{np.mean([v['success'] for v in per_episode.values()]):.2f}")
+    if policy is not None and was_training:
+        policy.train()
+    return per_episode, result_files.aggregate_stats(per_episode), predictions
