@@ -183,3 +183,25 @@ def test_spec_names_are_validated() -> None:
         spec(actions="teleport-everywhere")
     assert spec(actions="fixed-select:1").run_id == "r2r-cma-fixed-select:1-s0"
     assert engine.CONTROL_AGENTS == ("oracle", "random")
+
+
+def test_paired_comparison_of_released_format_files(tmp_path) -> None:
+    import json
+
+    from vlnrepro.training.compare import RELEASED_KEYS, compare_episode_files
+
+    def write(name, success):
+        doc = {str(i): {**{k: 0.0 for k in RELEASED_KEYS}, "success": float(s)} for i, s in success.items()}
+        (tmp_path / name).write_text(json.dumps(doc))
+        return tmp_path / name
+
+    a = write("a.json", {i: i % 4 == 0 for i in range(200)})  # 25 %
+    b = write("b.json", {i: i % 4 != 1 for i in range(1, 201)})  # 75 %, one id not in a
+    res = compare_episode_files(a, b, "success", 2000, 0)
+    assert res.shared == 199 and res.only_a == 1 and res.only_b == 1
+    assert res.verdict == "held" and res.interval.lo > 0.3
+    assert compare_episode_files(b, a, "success", 2000, 0).verdict == "not held"
+    assert compare_episode_files(a, a, "success", 2000, 0).verdict == "inconclusive"
+    (tmp_path / "bad.json").write_text(json.dumps({"1": {"success": "yes"}}))
+    with pytest.raises(DataError, match="1.success"):
+        compare_episode_files(a, tmp_path / "bad.json")
