@@ -104,15 +104,27 @@ def test_random_agent_is_seeded_and_split_can_be_named(dataset):
 
 
 @pytest.mark.parametrize("args, needle", [
-    (["--agent", "cma"], "agents issue"), (["--agent", "vlnbert"], "agents issue"),
-    (["--agent", "oracle", "--actions", "predictor-aug"], "agents issue"),
-    (["--agent", "oracle", "--actions", "fixed:2"], "agents issue"),
-    (["--agent", "oracle", "--run", "r2r-cma-lowlevel-s0"], "agents issue"),
-    (["--agent", "oracle", "--actions", "teleport-anywhere"], "unknown action space"),
+    (["--agent", "cma"], "only the controls"), (["--agent", "vlnbert", "--actions", "fixed:2"], "only the controls"),
+    (["--agent", "oracle", "--run", "r2r-cma-lowlevel-s0"], "--profile"),
+    (["--agent", "oracle", "--actions", "graph"], "graph action spaces"),
+    (["--agent", "oracle", "--actions", "teleport-anywhere"], "action space"),
 ])
-def test_what_is_not_built_yet_says_so(dataset, capsys, args, needle):
+def test_bad_requests_say_why(dataset, capsys, args, needle):
     assert _evaluate(dataset, *args) == 2
     assert needle in capsys.readouterr().err and not dataset["out"].exists()
+
+
+@needs_stage
+def test_oracle_of_a_select_space_on_a_real_mesh(dataset):
+    assert _evaluate(dataset, "--agent", "oracle", "--actions", "fixed-select:1") == 0
+    agg, per = read_stats(dataset["out"], "val_unseen")
+    preds = read_predictions(dataset["out"], "val_unseen")
+    # episode 1 (17 m along the flat edge) succeeds; episode 2 (24 m corner to corner) cannot: 20 decisions of 1 m
+    assert per["1"]["success"] == 1.0 and per["2"]["path_length"] <= 20.0 + 0.5 and set(per) == {"1", "2"}
+    for steps in preds.values():
+        pos = np.array([s["position"] for s in steps])
+        assert np.all(np.linalg.norm(np.diff(pos[:, [0, 2]], axis=0), axis=1) <= 0.25 + 1e-6)
+    assert preds["1"][-1]["stop"]
 
 
 @needs_stage

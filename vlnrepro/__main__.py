@@ -59,6 +59,8 @@ def _evaluate(args: argparse.Namespace) -> int:
     if args.dataset_file is None:
         return _evaluate_benchmark(args)
     args.actions = args.actions or "lowlevel"
+    if args.run is not None or args.actions != "lowlevel":
+        return _evaluate_file_engine(args)
     if args.agent is None:
         print("vlnrepro evaluate: error: --agent oracle | random is required with --dataset-file", file=sys.stderr)
         return 2
@@ -111,6 +113,24 @@ def _evaluate_benchmark(args: argparse.Namespace) -> int:
         print(f"{name}: {path}")
     agg = json.loads(paths["stats"].read_text(encoding="utf-8"))
     print(" ".join(f"{k}={v:.3f}" if isinstance(v, float) else f"{k}={v}" for k, v in agg.items()))
+    return 0
+
+
+def _evaluate_file_engine(args: argparse.Namespace) -> int:
+    """Any action space / a trained run on an episode file over real meshes (vlnrepro.training.cli)."""
+    from vlnrepro.io_utils import DataError
+    from vlnrepro.training.cli import evaluate_episode_file
+
+    try:
+        paths = evaluate_episode_file(args)
+    except ValueError as exc:
+        print(f"vlnrepro evaluate: error: {exc}", file=sys.stderr)
+        return 2
+    except (DataError, FileNotFoundError) as exc:
+        print(f"vlnrepro evaluate: error: {exc}", file=sys.stderr)
+        return 1
+    for name, path in paths.items():
+        print(f"{name}: {path}")
     return 0
 
 

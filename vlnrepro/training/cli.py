@@ -89,3 +89,40 @@ def evaluate_benchmark(args: argparse.Namespace) -> dict[str, Path]:
     paths = result_files.write_stats(out, split, per_episode)
     paths["predictions"] = result_files.write_predictions(out, split, predictions)
     return paths
+
+
+def evaluate_episode_file(args: argparse.Namespace) -> dict[str, Path]:
+    """Evaluate a control agent (any non-graph action space) or a trained run (--run, of --profile) on an episode file."""
+    from dataclasses import replace
+
+    from vlnrepro.data.episodes import load_episodes, load_gt
+    from vlnrepro.training import evaluate as ev
+    from vlnrepro.training.trainer import evaluate_tasks, load_trained_policy
+    from vlnrepro.training.world import EpisodeFileWorld
+
+    profile = load_profile(args.profile or "paper")
+    if args.navmesh_cell is not None:
+        profile = replace(profile, env=replace(profile.env, navmesh_cell=float(args.navmesh_cell)))
+    gt_path = Path(args.gt_file) if args.gt_file is not None else ev.default_gt_file(args.dataset_file)
+    episodes = load_episodes(args.dataset_file)
+    gt = load_gt(gt_path) if gt_path is not None else None
+    resolver = ev.make_resolver(args.scenes_dir, args.profile, args.cache_dir)
+    world = EpisodeFileWorld(profile, cache_dir(profile.name), episodes, gt, resolver, args.dataset_file, args.seed, args.dataset)
+    policy, agent = None, args.agent
+    if args.run:
+        if args.profile is None:
+            raise ValueError("--run needs the --profile it was trained in")
+        _, policy = load_trained_policy(runs_root(args.profile) / args.run, world)
+        agent = "network"
+    elif agent not in ("oracle", "random"):
+        raise ValueError(f"--agent {agent!r}: without --run only the controls oracle | random are evaluated")
+    space = action_space(args.eval_actions or args.actions)
+    predictor = world.predictor() if space.needs_predictor else None
+    split = result_files.split_name(args.dataset_file, args.split)
+    per_episode, _, predictions = evaluate_tasks(world.tasks(), space, world, policy, predictor, 4, args.dataset, agent, args.seed)
+    out = Path(args.out) if args.out else Path("results") / "eval" / result_files.run_id(args.dataset, args.run or agent, space.name, args.seed)
+    paths = result_files.write_stats(out, split, per_episode)
+    paths["predictions"] = result_files.write_predictions(out, split, predictions)
+    paths["spec"] = result_files.write_spec(out, {"agent": agent, "run": args.run, "actions": space.name, "dataset": args.dataset,
+                                                  "dataset_file": str(args.dataset_file), "seed": args.seed, "split": split})
+    return paths

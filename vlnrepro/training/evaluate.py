@@ -1,12 +1,13 @@
 """Episode-rollout evaluation: run an agent on R2R-CE-format episodes in their scenes and write the result files.
 
-Implemented now: the `lowlevel` action space (STOP, MOVE_FORWARD 0.25 m, TURN_LEFT / TURN_RIGHT) with the two
-agents that need no training: `oracle` (the shortest-path follower of `vlnrepro.environment.follower`, goal
+This module is the `lowlevel` path of `evaluate --dataset-file` (STOP, MOVE_FORWARD 0.25 m, TURN_LEFT / TURN_RIGHT)
+with the two agents that need no training; other action spaces and trained runs (`--run`) on episode files go
+through the training engine (vlnrepro.training.cli.evaluate_episode_file): `oracle` (the shortest-path follower of `vlnrepro.environment.follower`, goal
 radius 0.5 m as the R2R-CE `_gt` files; STOP when it says so) and `random` (seeded uniform over the four
 actions, STOP included). An episode ends on STOP or after `max_steps` actions (default LOWLEVEL_MAX_STEPS =
 500, VLN-CE's episode limit; an oracle R2R-CE path of 20 m needs ~80 forward steps plus turns, far below it);
 an episode cut off by the limit did not call STOP, so it does not succeed. Trained agents (`cma`, `vlnbert`),
-`--run` checkpoints and the other action spaces of EXPERIMENTS.md §1 raise `NotAvailableYet`.
+`--run` checkpoints and the other action spaces of EXPERIMENTS.md §1 are the engine's (see above).
 
 Metrics (all through `vlnrepro.metrics`): distance_to_goal and oracle_success use the geodesic distance on the
 scene's navigability grid; success = STOP called and distance_to_goal <= 3 m (`metrics.is_within`, the
@@ -72,8 +73,8 @@ def check_supported(agent: str, actions: str, run: str | None = None) -> None:
         raise NotAvailableYet(f"--run {run}: evaluating a trained run's checkpoint needs the trained agents and the trainer "
                               "(vlnrepro/agents/, vlnrepro/training/ of the agents issue); not built yet")
     if agent in AGENTS_LATER:
-        raise NotAvailableYet(f"--agent {agent}: trained agents need the agents issue (vlnrepro/agents/); "
-                              f"available now: {', '.join(AGENTS_NOW)}")
+        raise ValueError(f"--agent {agent}: without --run only the controls {', '.join(AGENTS_NOW)} are evaluated; "
+                         "a trained agent is --run RUN_ID (python -m vlnrepro train)")
     if agent not in AGENTS_NOW:
         raise ValueError(f"unknown agent {agent!r}: expected one of {', '.join(AGENTS_NOW + AGENTS_LATER)}")
     if actions in ACTIONS_LATER or _FIXED.fullmatch(actions):

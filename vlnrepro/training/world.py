@@ -177,3 +177,49 @@ def _reference(ep: Episode, gt: Mapping[EpisodeId, Mapping[str, Any]]) -> np.nda
     if ep.reference_path is not None and len(ep.reference_path):
         return np.asarray(ep.reference_path, float)
     return np.stack([ep.start_position, np.asarray(ep.goal_position, float)])
+
+
+class EpisodeFileWorld(World):
+    """A World over an R2R-CE-format episode file whose scene ids resolve to mesh files (vlnrepro.scenes.SceneResolver).
+
+    Graph action spaces are refused (real scenes come without our constructed graphs); observations, encoder and
+    predictor are the given profile's (its cache folder), needed only by trained agents and predictor spaces."""
+
+    def __init__(self, profile: Profile, cache_dir: str | Path, episodes: list[Episode], gt: Mapping[EpisodeId, Any] | None,
+                 resolver: Any, source: str | Path, seed: int = 0, dataset: str = "r2r"):
+        super().__init__(profile, cache_dir, seed, dataset)
+        self.episodes, self.gt, self.resolver, self.source = episodes, dict(gt or {}), resolver, Path(source)
+        self._scenes: dict[str, Any] = {}
+
+    def scene(self, scene_id: str) -> Any:
+        """The mesh of a scene id (loaded once; unsafe / unknown ids are DataErrors naming the episode file)."""
+        if scene_id not in self._scenes:
+            first = next((e.episode_id for e in self.episodes if e.scene_id == scene_id), "?")
+            self._scenes[scene_id] = self.resolver.load(scene_id, self.source, f"episode {first}.scene_id")
+        return self._scenes[scene_id]
+
+    def graph(self, scene_id: str, kind: str | None) -> nx.Graph | None:
+        """None; graph action spaces are not available on episode files."""
+        if kind is not None:
+            raise ValueError(f"{self.source}: graph action spaces need the benchmark's graphs; episode files have none")
+        return None
+
+    def tasks(self, split: str = "", tokens: str = "words", limit: int = 0) -> list[EpisodeTask]:
+        """The file's episodes (their own instruction tokens)."""
+        out = []
+        for ep in self.episodes[: limit or None]:
+            if ep.goal_position is None:
+                from vlnrepro.io_utils import DataError
+
+                raise DataError(self.source, f"episode {ep.episode_id}.goals", "missing: cannot evaluate without a goal")
+            toks = ep.instruction_tokens if ep.instruction_tokens is not None else np.zeros(1, np.int64)
+            out.append(EpisodeTask(ep, np.asarray(ep.goal_position, float), _reference(ep, self.gt), np.asarray(toks, np.int64)))
+        return out
+
+    def observe(self, scene_id: str, env: Env) -> Observation:
+        """Exact features at the env's pose (render + encode; uncached: ids of real scenes are not cache keys)."""
+        enc = self.encoder()
+        s = env.state
+        pano = self.renderer(scene_id).render_panorama(s.position, s.heading, self.agent.camera_height)
+        feats = enc.encode(pano)
+        return Observation(np.asarray(feats["rgb"], np.float32), np.asarray(feats["depth"], np.float32), s.position, s.heading)
