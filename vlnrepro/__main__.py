@@ -134,6 +134,22 @@ def _evaluate_file_engine(args: argparse.Namespace) -> int:
     return 0
 
 
+def _inference(args: argparse.Namespace) -> int:
+    """Write a trained run's trajectories in a leaderboard format; errors are printed."""
+    from vlnrepro.io_utils import DataError
+    from vlnrepro.training.cli import inference_command
+
+    try:
+        print(inference_command(args))
+    except ValueError as exc:
+        print(f"vlnrepro inference: error: {exc}", file=sys.stderr)
+        return 2
+    except (DataError, FileNotFoundError) as exc:
+        print(f"vlnrepro inference: error: {exc}", file=sys.stderr)
+        return 1
+    return 0
+
+
 def _train(args: argparse.Namespace) -> int:
     """Train a run; errors are printed."""
     from vlnrepro.io_utils import DataError
@@ -156,11 +172,12 @@ def main(argv: list[str] | None = None) -> int:
     sub = parser.add_subparsers(dest="command", required=True)
     _add_reproduce(sub)
     _add_evaluate(sub)
-    from vlnrepro.training.cli import add_train
+    from vlnrepro.training.cli import add_inference, add_train
 
     add_train(sub)
+    add_inference(sub)
     args = parser.parse_args(argv)
-    return {"reproduce": _reproduce, "evaluate": _evaluate, "train": _train}[args.command](args)
+    return {"reproduce": _reproduce, "evaluate": _evaluate, "train": _train, "inference": _inference}[args.command](args)
 
 
 if __name__ == "__main__":

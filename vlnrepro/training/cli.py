@@ -126,3 +126,40 @@ def evaluate_episode_file(args: argparse.Namespace) -> dict[str, Path]:
     paths["spec"] = result_files.write_spec(out, {"agent": agent, "run": args.run, "actions": space.name, "dataset": args.dataset,
                                                   "dataset_file": str(args.dataset_file), "seed": args.seed, "split": split})
     return paths
+
+
+def add_inference(sub: argparse._SubParsersAction) -> None:
+    """`inference` arguments."""
+    inf = sub.add_parser("inference", help="a trained run's trajectories on a split, in VLN-CE's leaderboard formats")
+    inf.add_argument("--profile", default="smoke", choices=PROFILES)
+    inf.add_argument("--run", required=True, metavar="RUN_ID")
+    inf.add_argument("--split", default="test")
+    inf.add_argument("--format", default="r2r", choices=["r2r", "rxr"],
+                     help="r2r: {episode_id: [{position, heading, stop}]} JSON; rxr: JSON lines {instruction_id, path}")
+    inf.add_argument("--out", required=True, type=Path)
+
+
+def inference_command(args: argparse.Namespace) -> Path:
+    """Greedy trajectories of a trained run on a split, written in the chosen format (atomically)."""
+    import json
+
+    from vlnrepro.io_utils import atomic_write_text
+    from vlnrepro.training.trainer import evaluate_tasks, load_trained_policy, tokens_kind
+
+    profile = load_profile(args.profile)
+    run_dir = runs_root(args.profile) / args.run
+    spec_doc = result_files.read_json(run_dir / "spec.json") if (run_dir / "spec.json").exists() else {}
+    world = World(profile, cache_dir(args.profile), 0, spec_doc.get("dataset", "r2r"))
+    spec, policy = load_trained_policy(run_dir, world)
+    space = action_space(spec.actions)
+    predictor = world.predictor() if space.needs_predictor else None
+    tasks = world.tasks(args.split, tokens_kind(spec.agent))
+    _, _, predictions = evaluate_tasks(tasks, space, world, policy, predictor, profile.training.batch_size, spec.dataset)
+    if args.format == "r2r":
+        doc = {str(k): [result_files.prediction_entry(e["position"], e["heading"], e["stop"]) for e in v] for k, v in predictions.items()}
+        text = json.dumps(doc)
+    else:  # RxR-CE leaderboard: one JSON object per line; instruction_id = the episode's (our episodes: its id)
+        ids = {t.episode.episode_id: t.episode.instruction_extra.get("instruction_id", t.episode.episode_id) for t in tasks}
+        text = "".join(json.dumps({"instruction_id": int(ids[k]), "path": [e["position"] for e in v]}) + "\n"
+                       for k, v in predictions.items())
+    return atomic_write_text(args.out, text)
