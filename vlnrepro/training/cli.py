@@ -100,6 +100,9 @@ def evaluate_episode_file(args: argparse.Namespace) -> dict[str, Path]:
     from vlnrepro.training.trainer import evaluate_tasks, load_trained_policy
     from vlnrepro.training.world import EpisodeFileWorld
 
+    space = action_space(args.eval_actions or args.actions)
+    if space.needs_graph:
+        raise ValueError(f"{args.dataset_file}: graph action spaces need the benchmark's graphs; episode files have none")
     profile = load_profile(args.profile or "paper")
     if args.navmesh_cell is not None:
         profile = replace(profile, env=replace(profile.env, navmesh_cell=float(args.navmesh_cell)))
@@ -116,7 +119,6 @@ def evaluate_episode_file(args: argparse.Namespace) -> dict[str, Path]:
         agent = "network"
     elif agent not in ("oracle", "random"):
         raise ValueError(f"--agent {agent!r}: without --run only the controls oracle | random are evaluated")
-    space = action_space(args.eval_actions or args.actions)
     predictor = world.predictor() if space.needs_predictor else None
     split = result_files.split_name(args.dataset_file, args.split)
     per_episode, _, predictions = evaluate_tasks(world.tasks(), space, world, policy, predictor, 4, args.dataset, agent, args.seed)
