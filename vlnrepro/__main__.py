@@ -1,4 +1,5 @@
-"""Command line: `python -m vlnrepro reproduce ...` (notebooks), `train ...` (agents), `evaluate ...` (episode rollouts)."""
+"""Command line: `python -m vlnrepro reproduce ...` (notebooks), `train ...` (agents), `evaluate ...` (episode rollouts),
+`export-benchmark ...` (the benchmark as Habitat / VLN-CE files)."""
 
 from __future__ import annotations
 
@@ -39,6 +40,19 @@ def _add_evaluate(sub: argparse._SubParsersAction) -> None:
     ev.add_argument("--profile", default=None, choices=["smoke", "full", "paper"],
                     help="accept this profile's benchmark house ids (bench/<id>), generated with its house settings")
     ev.add_argument("--cache-dir", type=Path, default=None, help="benchmark house cache (default results/<profile>/cache/scenes)")
+    ev.add_argument("--observations", default=None, choices=["lattice", "exact"],
+                    help="benchmark observations: feature-lattice lookup or exact render + encode (default: the profile's; "
+                         "another than the profile's is written as split S_<observations>)")
+
+
+def _add_export(sub: argparse._SubParsersAction) -> None:
+    """The `export-benchmark` sub-command's arguments."""
+    ex = sub.add_parser("export-benchmark", help="write the profile's benchmark for Habitat / VLN-CE: glb houses, R2R-CE/RxR-CE "
+                                                 "episodes, graphs (vlnrepro.data.export)")
+    ex.add_argument("--profile", default="smoke", choices=["smoke", "full", "paper"])
+    ex.add_argument("--out", type=Path, required=True, help="output folder (scene_datasets/, datasets/, graphs/, export.json)")
+    ex.add_argument("--seed", type=int, default=0, help="seed of the benchmark graphs and episodes")
+    ex.add_argument("--cache-dir", type=Path, default=None, help="benchmark cache (default results/<profile>/cache, as the notebooks)")
 
 
 def _reproduce(args: argparse.Namespace) -> int:
@@ -150,6 +164,26 @@ def _inference(args: argparse.Namespace) -> int:
     return 0
 
 
+def _export_benchmark(args: argparse.Namespace) -> int:
+    """Export the profile's benchmark; errors are printed (2: bad arguments, 1: bad data)."""
+    from vlnrepro.config import load_profile
+    from vlnrepro.data.export import export_benchmark
+    from vlnrepro.io_utils import DataError
+
+    try:
+        manifest = export_benchmark(load_profile(args.profile), args.out, args.seed, args.cache_dir)
+    except (DataError, FileNotFoundError) as exc:
+        print(f"vlnrepro export-benchmark: error: {exc}", file=sys.stderr)
+        return 1
+    except ValueError as exc:
+        print(f"vlnrepro export-benchmark: error: {exc}", file=sys.stderr)
+        return 2
+    counts = ", ".join(f"{style} {split} {d['n_episodes']}" for style, splits in manifest["datasets"].items() for split, d in splits.items())
+    print(f"{len(manifest['scenes'])} houses, episodes: {counts}")
+    print(f"export: {Path(args.out) / 'export.json'}")
+    return 0
+
+
 def _train(args: argparse.Namespace) -> int:
     """Train a run; errors are printed."""
     from vlnrepro.io_utils import DataError
@@ -172,12 +206,14 @@ def main(argv: list[str] | None = None) -> int:
     sub = parser.add_subparsers(dest="command", required=True)
     _add_reproduce(sub)
     _add_evaluate(sub)
+    _add_export(sub)
     from vlnrepro.training.cli import add_inference, add_train
 
     add_train(sub)
     add_inference(sub)
     args = parser.parse_args(argv)
-    return {"reproduce": _reproduce, "evaluate": _evaluate, "train": _train, "inference": _inference}[args.command](args)
+    return {"reproduce": _reproduce, "evaluate": _evaluate, "train": _train, "inference": _inference,
+            "export-benchmark": _export_benchmark}[args.command](args)
 
 
 if __name__ == "__main__":

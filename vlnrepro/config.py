@@ -92,6 +92,18 @@ class AgentTrainingConfig:
     max_steps: int = 20
     max_episodes_train: int = 0  # 0 = all
     max_episodes_eval: int = 0  # 0 = all
+    observations: str = "lattice"  # "lattice": nearest pose of per-house precomputed features; "exact": render + encode
+    lattice_spacing: float = 0.25  # metres between lattice points (headings every 15 deg)
+
+    def __post_init__(self) -> None:
+        """Validate the observation source."""
+        if self.observations not in OBSERVATION_SOURCES:
+            raise ConfigError(f"training.observations: {self.observations!r}, expected one of {OBSERVATION_SOURCES}")
+        if not self.lattice_spacing > 0:
+            raise ConfigError(f"training.lattice_spacing: {self.lattice_spacing!r} must be > 0")
+
+
+OBSERVATION_SOURCES = ("lattice", "exact")
 
 
 @dataclass(frozen=True)

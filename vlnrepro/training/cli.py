@@ -45,7 +45,7 @@ def train_command(args: argparse.Namespace) -> dict[str, Any]:
     spec = run_spec(args.profile, args.dataset, args.agent, args.actions, args.variant, args.seed)
     if args.epochs is not None:
         spec = replace(spec, epochs=int(args.epochs))
-    world = World(load_profile(args.profile), cache_dir(args.profile), 0, args.dataset)
+    world = World(load_profile(args.profile), cache_dir(args.profile), 0, args.dataset, spec.observations)
     out = runs_root(args.profile) / spec.run_id
     result = train(spec, out, world)
     print(f"{spec.run_id}: {out} ({result.get('epochs_done')} epochs, best epoch {result.get('best_epoch')})")
@@ -58,12 +58,13 @@ def evaluate_benchmark(args: argparse.Namespace) -> dict[str, Path]:
 
     profile = load_profile(args.profile)
     policy, agent, dataset = None, args.agent, args.dataset
+    observations = getattr(args, "observations", None)
     if args.run:
         run_dir = runs_root(args.profile) / args.run
-        world = World(profile, cache_dir(args.profile), 0, dataset)
+        world = World(profile, cache_dir(args.profile), 0, dataset, observations)
         spec, policy = load_trained_policy(run_dir, world)
         if spec.dataset != dataset:
-            world = World(profile, cache_dir(args.profile), 0, spec.dataset)
+            world = World(profile, cache_dir(args.profile), 0, spec.dataset, observations)
             spec, policy = load_trained_policy(run_dir, world)
         agent, dataset, train_actions = "network", spec.dataset, spec.actions
         tokens = tokens_kind(spec.agent)
@@ -73,7 +74,7 @@ def evaluate_benchmark(args: argparse.Namespace) -> dict[str, Path]:
             raise ValueError(f"--agent {agent!r}: without --run only the controls oracle | random are evaluated")
         if not args.actions:
             raise ValueError("--actions is required with --agent oracle | random")
-        world = World(profile, cache_dir(args.profile), 0, dataset)
+        world = World(profile, cache_dir(args.profile), 0, dataset, observations)
         train_actions, tokens = args.actions, "words"
         out = Path(args.out) if args.out else runs_root(args.profile) / result_files.run_id(dataset, agent, args.actions, args.seed)
     eval_actions = args.eval_actions or args.actions or train_actions
@@ -83,6 +84,8 @@ def evaluate_benchmark(args: argparse.Namespace) -> dict[str, Path]:
     per_episode, _, predictions = evaluate_tasks(tasks, space, world, policy, predictor, profile.training.batch_size, dataset,
                                                  "network" if policy is not None else agent, args.seed)
     split = args.split if eval_actions == train_actions else f"{args.split}_{eval_actions}"
+    if observations and observations != profile.training.observations:
+        split = f"{split}_{observations}"  # e.g. stats_ckpt_val_unseen_exact.json beside the lattice-observation files
     if not args.run:
         result_files.write_spec(out, {"agent": agent, "actions": eval_actions, "dataset": dataset, "profile": args.profile,
                                       "seed": args.seed, "split": args.split})

@@ -108,6 +108,7 @@ def run_batch(tasks: Sequence[EpisodeTask], space: ActionSpace, world: Any, cfg:
         env = world.env(t.episode.scene_id, slot)
         graph = world.graph(t.episode.scene_id, space.graph)
         lives.append(start(t, env, space, graph, cfg.dataset))
+    row_of = {id(lv): i for i, lv in enumerate(lives)}
     ctx = state = None
     if policy is not None:
         tokens = torch.as_tensor(np.stack([lv.task.tokens for lv in lives]), dtype=torch.long)
@@ -119,17 +120,18 @@ def run_batch(tasks: Sequence[EpisodeTask], space: ActionSpace, world: Any, cfg:
         if not live:
             break
         obs = [observe(lv.task.episode.scene_id, lv.env) for lv in live]
-        cands = [_candidates(space, o, lv, predictor, cfg, rng) for o, lv in zip(obs, live)]
+        heatmaps = _heatmaps(space, obs, predictor)
+        cands = [_candidates(space, o, lv, predictor, cfg, rng, hm) for o, lv, hm in zip(obs, live, heatmaps)]
         teacher = [lv.oracle.act(c, lv.node) for lv, c in zip(live, cands)]
         choices = teacher if cfg.agent == "oracle" else [random_action(space, c, rng) for c in cands] if cfg.agent == "random" else None
         if policy is not None:
             logits, state = _act(policy, ctx, state, lives, live, obs, cands)
             if cfg.training:
                 target = _targets(space, live, teacher, cands, logits.shape[1] - 1)
-                rows = torch.as_tensor([lives.index(lv) for lv in live])
+                rows = torch.as_tensor([row_of[id(lv)] for lv in live])
                 losses.append(torch.nn.functional.cross_entropy(logits[rows], target, reduction="sum"))
                 n_terms += len(live)
-            greedy = _greedy(space, logits, lives, live, cands)
+            greedy = _greedy(space, logits, row_of, live, cands)
             if cfg.training:
                 choices = [t if rng.random() < cfg.ratio else g for t, g in zip(teacher, greedy)]
             else:
@@ -151,13 +153,23 @@ def _blank(scene_id: str, env: Env) -> Observation:
     return Observation(z, z, s.position, s.heading)
 
 
+def _heatmaps(space: ActionSpace, obs: list[Observation], predictor: Any) -> list[np.ndarray | None]:
+    """The predictor's heatmaps of every live episode's panorama in one batched pass (Nones without the predictor)."""
+    if not space.needs_predictor or predictor is None:
+        return [None] * len(obs)
+    feats = [{"rgb": o.rgb, "depth": o.depth} for o in obs]
+    if hasattr(predictor, "heatmaps_of"):  # memoized (training.world.MemoizedPredictor)
+        return list(predictor.heatmaps_of(feats))
+    return list(predictor.heatmaps({"rgb": np.stack([f["rgb"] for f in feats]), "depth": np.stack([f["depth"] for f in feats])}))
+
+
 def _candidates(space: ActionSpace, obs: Observation, lv: Live, predictor: Any, cfg: BatchConfig,
-                rng: np.random.Generator) -> Candidates | None:
+                rng: np.random.Generator, heatmap: np.ndarray | None = None) -> Candidates | None:
     """The episode's candidates at this decision (None for low-level spaces)."""
     if space.kind != SELECT:
         return None
     return build_candidates(space, obs, graph=lv.graph, node=lv.node, navmesh=lv.env.navmesh, predictor=predictor,
-                            training=cfg.training, rng=rng)
+                            heatmap=heatmap, training=cfg.training, rng=rng)
 
 
 def _act(policy: Policy, ctx: Any, state: Any, lives: list[Live], live: list[Live], obs: list[Observation],
@@ -192,9 +204,9 @@ def _targets(space: ActionSpace, live: list[Live], teacher: list[int], cands: li
     return candidate_to_logit_index(t, k, kmax)
 
 
-def _greedy(space: ActionSpace, logits: torch.Tensor, lives: list[Live], live: list[Live], cands: list[Candidates | None]) -> list[int]:
-    """Argmax choice of each live episode (select: as an index into its Candidates)."""
-    rows = torch.as_tensor([lives.index(lv) for lv in live])
+def _greedy(space: ActionSpace, logits: torch.Tensor, row_of: dict[int, int], live: list[Live], cands: list[Candidates | None]) -> list[int]:
+    """Argmax choice of each live episode (select: as an index into its Candidates; row_of: id(live) -> batch row)."""
+    rows = torch.as_tensor([row_of[id(lv)] for lv in live])
     best = logits.detach()[rows].argmax(dim=1)
     if space.kind == LOWLEVEL:
         return best.tolist()

@@ -59,6 +59,8 @@ class RunSpec:
     decay_every: int = 5
     max_train_episodes: int = 0  # 0 = all
     max_eval_episodes: int = 0  # val_seen episodes for model selection (0 = all)
+    observations: str = "lattice"  # observation source of training and model selection (vlnrepro.training.world)
+    lattice_spacing: float = 0.25
     code: str = ""
 
     def __post_init__(self) -> None:
@@ -88,7 +90,8 @@ def run_spec(profile: Profile | str, dataset: str, agent: str, actions: str, var
     lr = t.lr_cma if agent == "cma" else t.lr_vlnbert
     return RunSpec(prof.name, dataset, agent, actions, variant, seed, t.epochs, t.batch_size, lr,
                    ratio=RATIOS.get((dataset, agent), 0.75), max_train_episodes=t.max_episodes_train,
-                   max_eval_episodes=t.max_episodes_eval, code=code_version(*TRAINER_CODE))
+                   max_eval_episodes=t.max_episodes_eval, observations=t.observations, lattice_spacing=t.lattice_spacing,
+                   code=code_version(*TRAINER_CODE))
 
 
 def policy_config(spec: RunSpec, world: World) -> PolicyConfig:
@@ -142,7 +145,8 @@ def train(spec: RunSpec, run_dir: str | Path, world: World | None = None, progre
     _check_spec(run_dir, spec_doc, spec_hash)
     if (run_dir / "result.json").exists():
         return read_json(run_dir / "result.json")
-    world = world or World(load_profile(spec.profile), Path("results") / spec.profile / "cache", 0, spec.dataset)
+    world = world or World(load_profile(spec.profile), Path("results") / spec.profile / "cache", 0, spec.dataset, spec.observations)
+    _check_world(spec, world)
     space = action_space(spec.actions)
     policy = build_run_policy(spec, world)
     opt = torch.optim.AdamW([p for p in policy.parameters() if p.requires_grad], lr=spec.lr, weight_decay=spec.weight_decay)
@@ -196,6 +200,16 @@ def train(spec: RunSpec, run_dir: str | Path, world: World | None = None, progre
               "log": log, "spec_hash": spec_hash}
     atomic_write_json(run_dir / "result.json", result)
     return result
+
+
+def _check_world(spec: RunSpec, world: World) -> None:
+    """A run trains on the observation source its spec names (ValueError otherwise; stand-in worlds without one pass)."""
+    if not hasattr(world, "observations"):
+        return
+    spacing = world.profile.training.lattice_spacing
+    if world.observations != spec.observations or (spec.observations == "lattice" and spacing != spec.lattice_spacing):
+        raise ValueError(f"{spec.run_id}: the spec trains on {spec.observations} observations (spacing {spec.lattice_spacing} m) "
+                         f"but the world gives {world.observations} (spacing {spacing} m)")
 
 
 def _check_spec(run_dir: Path, spec_doc: dict[str, Any], spec_hash: str) -> None:

@@ -2,7 +2,12 @@
 observations (frozen encoders) and the profile's trained waypoint predictor.
 
 Layout of the caches (as the notebooks lay them out): `<results>/<profile>/cache/{scenes, graphs, encoders,
-features, episodes}`; the predictor exported by notebook 03 at `<cache>/predictor/` (vlnrepro.predictor.api).
+features, lattices, episodes}`; the predictor exported by notebook 03 at `<cache>/predictor/` (vlnrepro.predictor.api).
+
+Observations come from one of two sources (`profile.training.observations`, or the `observations` argument):
+"lattice" (default) looks the pose up in the house's precomputed feature lattice (vlnrepro.encoders.lattice:
+nearest point of a 0.25 m grid, nearest 15 deg heading; built once per house and encoder, shared by every run);
+"exact" renders and encodes the panorama at the pose (cached per cm / 0.1 deg quantized pose).
 """
 
 from __future__ import annotations
@@ -15,7 +20,7 @@ import networkx as nx
 import numpy as np
 
 from vlnrepro.agents.types import Observation
-from vlnrepro.config import Profile
+from vlnrepro.config import OBSERVATION_SOURCES, Profile
 from vlnrepro.data.episodes import Episode, EpisodeId, load_episodes, load_gt
 from vlnrepro.environment import R2R_AGENT, RXR_AGENT, AgentConfig, Env
 
@@ -43,9 +48,14 @@ def check_dataset(dataset: str) -> AgentConfig:
 class World:
     """A profile's benchmark for one dataset style: lazily built envs, graphs, features; episodes per split."""
 
-    def __init__(self, profile: Profile, cache_dir: str | Path, seed: int = 0, dataset: str = "r2r"):
+    def __init__(self, profile: Profile, cache_dir: str | Path, seed: int = 0, dataset: str = "r2r", observations: str | None = None):
         self.profile, self.cache_dir, self.seed, self.dataset = profile, Path(cache_dir), int(seed), dataset
         self.agent = check_dataset(dataset)
+        self.observations = observations or profile.training.observations
+        if self.observations not in OBSERVATION_SOURCES:
+            raise ValueError(f"observations {self.observations!r}: expected one of {OBSERVATION_SOURCES}")
+        self._lattices: Any = None
+        self._predictor: Any = None
         self._envs: dict[tuple[str, int], Env] = {}
         self._navmeshes: dict[str, Any] = {}
         self._renderers: dict[str, Any] = {}
@@ -140,6 +150,48 @@ class World:
         return self._encoder
 
     def observe(self, scene_id: str, env: Env) -> Observation:
+        """Panorama features at the env's pose from the world's observation source (lattice lookup or exact)."""
+        if self.observations == "lattice":
+            s = env.state
+            return self.lattice_source().observe(scene_id, s.position, s.heading)
+        return self.observe_exact(scene_id, env)
+
+    def lattice_store(self) -> Any:
+        """The LatticeStore of the profile's encoder, render settings, agent and lattice spacing (`<cache>/lattices`)."""
+        from vlnrepro.encoders.lattice import LatticeConfig, LatticeSpec, LatticeStore
+
+        spec = LatticeSpec.from_env(self.profile.env, self.agent, LatticeConfig(spacing=self.profile.training.lattice_spacing))
+        return LatticeStore(self.cache_dir / "lattices", self.encoder(), spec, progress=True)
+
+    def lattice_source(self) -> Any:
+        """LatticeObservations over the world's houses (each house's lattice loaded, or built on first use)."""
+        if self._lattices is None:
+            from vlnrepro.encoders.lattice import LatticeObservations
+            from vlnrepro.io_utils import log_cache_use
+
+            store = self.lattice_store()
+
+            def lattice(scene_id: str) -> Any:
+                scene = self.scene(scene_id)
+                found = store.load(scene)
+                log_cache_use(store.cache_dir, "feature_lattice", f"{scene_id}/{store.key(scene)}", found is not None)
+                if found is not None:
+                    return found
+                return store.build(scene, self.navmesh(scene_id))
+
+            self._lattices = LatticeObservations(lattice, factory=Observation, max_houses=64)
+        return self._lattices
+
+    def build_lattices(self, splits: tuple[str, ...] = SPLITS) -> dict[str, Any]:
+        """Make sure every house of the splits' episodes has its lattice; {scene id: lattice folder}."""
+        from tqdm.auto import tqdm
+
+        files = self.episode_files()
+        scenes = sorted({e.scene_id for sp in splits if sp in files for e in load_episodes(files[sp])})
+        source = self.lattice_source()
+        return {sid: source.lattice(sid).path for sid in tqdm(scenes, desc="feature lattices", unit="house")}
+
+    def observe_exact(self, scene_id: str, env: Env) -> Observation:
         """Exact panorama features at the env's pose (render + encode, cached per quantized pose)."""
         from vlnrepro.encoders import FeatureCache, cached_panorama_features
         from vlnrepro.scenes.benchmark import benchmark_id_of
@@ -162,10 +214,76 @@ class World:
         return dict(self.encoder().dims)
 
     def predictor(self) -> Any:
-        """The profile's trained waypoint predictor exported by notebook 03 (frozen, eval mode)."""
-        from vlnrepro.predictor.api import load_exported_predictor
+        """The profile's trained waypoint predictor exported by notebook 03 (frozen, eval mode; outputs memoized)."""
+        if self._predictor is None:
+            from vlnrepro.predictor.api import load_exported_predictor
 
-        return load_exported_predictor(self.cache_dir / "predictor")
+            self._predictor = MemoizedPredictor(load_exported_predictor(self.cache_dir / "predictor"))
+        return self._predictor
+
+
+class MemoizedPredictor:
+    """A frozen WaypointPredictor whose `predict_waypoints` answers repeated inputs from memory.
+
+    The key is a digest of the exact feature bytes, so the answer is the one the network gives (eval mode is
+    deterministic); with lattice observations every visit of a lattice pose repeats its input. Bounded FIFO."""
+
+    def __init__(self, predictor: Any, max_entries: int = 50_000):
+        self.predictor, self.max_entries = predictor, int(max_entries)
+        self._memo: dict[bytes, tuple[list[Any], np.ndarray]] = {}
+        self.hits = self.misses = 0
+
+    def predict_waypoints(self, panorama_features: Mapping[str, Any], position: Any = None, heading: Any = None) -> Any:
+        """(candidates, heatmap) of one panorama's features (relative waypoints memoized; absolute ones computed)."""
+        if position is not None or heading is not None:
+            return self.predictor.predict_waypoints(panorama_features, position, heading)
+        rgb = np.ascontiguousarray(panorama_features["rgb"], np.float32)
+        depth = np.ascontiguousarray(panorama_features["depth"], np.float32)
+        key = self._key(rgb, depth)
+        found = self._memo.get(key)
+        if found is not None:
+            self.hits += 1
+            return list(found[0]), found[1].copy()
+        self.misses += 1
+        cands, heatmap = self.predictor.predict_waypoints({"rgb": rgb, "depth": depth})
+        if len(self._memo) >= self.max_entries:
+            self._memo.pop(next(iter(self._memo)))
+        self._memo[key] = (list(cands), np.asarray(heatmap).copy())
+        return cands, heatmap
+
+    @staticmethod
+    def _key(rgb: np.ndarray, depth: np.ndarray) -> bytes:
+        """Digest of the exact input."""
+        import hashlib
+
+        return hashlib.sha1(rgb.tobytes() + depth.tobytes()).digest() + bytes(str(rgb.shape + depth.shape), "ascii")
+
+    def heatmaps_of(self, features: list[Mapping[str, Any]]) -> list[np.ndarray]:
+        """(120, 12) heatmaps of several panoramas' features: memoized ones from memory, the rest in one batch."""
+        arrays = [(np.ascontiguousarray(f["rgb"], np.float32), np.ascontiguousarray(f["depth"], np.float32)) for f in features]
+        keys = [self._key(r, d) for r, d in arrays]
+        out: list[np.ndarray | None] = [self._memo[k][1] if k in self._memo else None for k in keys]
+        todo = [i for i, h in enumerate(out) if h is None]
+        self.hits += len(out) - len(todo)
+        self.misses += len(todo)
+        if todo:
+            hms = self.predictor.heatmaps({"rgb": np.stack([arrays[i][0] for i in todo]), "depth": np.stack([arrays[i][1] for i in todo])})
+            for i, hm in zip(todo, hms):
+                cands = self.predictor.decode(hm)
+                if len(self._memo) >= self.max_entries:
+                    self._memo.pop(next(iter(self._memo)))
+                self._memo[keys[i]] = (list(cands), np.asarray(hm).copy())
+                out[i] = self._memo[keys[i]][1]
+        return [np.asarray(h).copy() for h in out]  # type: ignore[arg-type]
+
+    def decode(self, heatmap: np.ndarray, position: Any = None, heading: Any = None) -> list[Any]:
+        """NMS candidates of a heatmap (those of a memoized heatmap from memory)."""
+        return self.predictor.decode(heatmap, position, heading)
+
+    def __getattr__(self, name: str) -> Any:
+        if name == "predictor":  # not yet set (unpickling)
+            raise AttributeError(name)
+        return getattr(self.predictor, name)
 
 
 def _reference(ep: Episode, gt: Mapping[EpisodeId, Mapping[str, Any]]) -> np.ndarray:

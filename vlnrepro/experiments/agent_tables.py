@@ -1,0 +1,264 @@
+"""Agent tables (EXPERIMENTS.md §6): rows as specs, runs trained once, evaluations cached, bootstrap claims.
+
+A `Row` names a paper row (or a control) by what decides its numbers: agent, training action space, evaluation
+action space, variant, dataset. `AgentRunner` trains each trained row's run once (vlnrepro.training.trainer: the
+run folder `results/<profile>/runs/<run_id>/` is the cache, shared by every table), evaluates rows on splits
+(result files of EXPERIMENTS.md §5, reused while their evaluation key matches) and times exact inference.
+`agent_table` turns evaluations into the paper's columns with `*_episodes`; `paired` is the paired bootstrap
+over the episodes two rows share, which every agent claim uses.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+import pandas as pd
+
+from vlnrepro.code_version import code_version
+from vlnrepro.config import Profile
+from vlnrepro.experiments.claims import bootstrap_claim
+from vlnrepro.experiments.results import Claim
+from vlnrepro.io_utils import atomic_write_json, read_json
+from vlnrepro.stats import HELD, INCONCLUSIVE, NOT_HELD, Interval, bootstrap, mean
+from vlnrepro.training import result_files
+
+TRAINED_AGENTS = ("cma", "vlnbert")
+SPLIT_PREFIX = {"val_seen": "seen", "val_unseen": "unseen", "test": "test"}
+EVAL_CODE = ("vlnrepro.training.trainer", "vlnrepro.training.world", "vlnrepro.metrics")
+# metric column -> (per-episode key, scale): SR / SPL / nDTW / SDTW / OSR in points, TL / NE in metres
+METRICS = {"TL": ("path_length", 1.0), "NE": ("distance_to_goal", 1.0), "OSR": ("oracle_success", 100.0),
+           "nDTW": ("ndtw", 100.0), "SDTW": ("sdtw", 100.0), "SR": ("success", 100.0), "SPL": ("spl", 100.0)}
+
+
+@dataclass(frozen=True)
+class Row:
+    """One table row: who acts (agent, variant), trained on which action space, evaluated on which."""
+
+    row: str  # the paper's row id, or a control's id
+    agent: str  # cma | vlnbert | oracle | random
+    actions: str  # training action space (controls: the evaluated one)
+    eval_actions: str = ""  # evaluation action space when it differs from training
+    variant: str = ""  # "" | "no-language"
+    dataset: str = "r2r"
+    group: str = "paper"  # "paper" | "control"
+    label: str = ""
+
+    @property
+    def trained(self) -> bool:
+        """Whether the row needs a training run."""
+        return self.agent in TRAINED_AGENTS
+
+    @property
+    def evaluated_actions(self) -> str:
+        """The action space of the row's evaluation."""
+        return self.eval_actions or self.actions
+
+    def run_id(self, seed: int = 0) -> str:
+        """The run folder name (EXPERIMENTS.md §5), controls included."""
+        return result_files.run_id(self.dataset, self.agent, self.actions, seed, self.variant or None)
+
+    def split_name(self, split: str, observations: str = "", default_observations: str = "lattice") -> str:
+        """Result-file split name: S, S_<eval actions> when they differ, + _<observations> when not the default."""
+        name = split if not self.eval_actions or self.eval_actions == self.actions else f"{split}_{self.eval_actions}"
+        return name if not observations or observations == default_observations else f"{name}_{observations}"
+
+
+class AgentRunner:
+    """Trains and evaluates rows of one profile (worlds per dataset and observation source built lazily)."""
+
+    def __init__(self, profile: Profile, results_dir: str | Path, seed: int = 0, progress: bool = True,
+                 world_factory: Callable[..., Any] | None = None):
+        self.profile, self.results_dir, self.seed, self.progress = profile, Path(results_dir), int(seed), progress
+        self.cache_dir = self.results_dir / "cache"
+        self.runs_dir = self.results_dir / "runs"
+        self._worlds: dict[tuple[str, str], Any] = {}
+        self._factory = world_factory
+        self.timings: dict[str, float] = {}
+
+    def world(self, dataset: str, observations: str | None = None) -> Any:
+        """The World of a dataset style and observation source (one each, reused)."""
+        obs = observations or self.profile.training.observations
+        key = (dataset, obs)
+        if key not in self._worlds:
+            if self._factory is not None:
+                self._worlds[key] = self._factory(dataset, obs)
+            else:
+                from vlnrepro.training.world import World
+
+                self._worlds[key] = World(self.profile, self.cache_dir, 0, dataset, obs)
+        return self._worlds[key]
+
+    def run_dir(self, row: Row) -> Path:
+        """The row's run folder."""
+        return self.runs_dir / row.run_id(self.seed)
+
+    def train(self, row: Row) -> dict[str, Any]:
+        """Train the row's run (or resume it, or return the finished one); {} for controls."""
+        if not row.trained:
+            return {}
+        from vlnrepro.training.trainer import run_spec, train
+
+        spec = run_spec(self.profile, row.dataset, row.agent, row.actions, row.variant, self.seed)
+        self._set_aside_stale(self.run_dir(row), asdict(spec))
+        t0 = time.perf_counter()
+        result = train(spec, self.run_dir(row), self.world(row.dataset, spec.observations), self.progress)
+        self.timings[f"train {row.run_id(self.seed)}"] = time.perf_counter() - t0
+        return result
+
+    @staticmethod
+    def _set_aside_stale(run_dir: Path, spec_doc: Mapping[str, Any]) -> None:
+        """A run folder holding another spec (older code, other settings) is renamed <run_id>.stale-<digest>, not lost."""
+        path = run_dir / "spec.json"
+        if not path.exists():
+            return
+        old = result_files.spec_digest(read_json(path))
+        if old != result_files.spec_digest(dict(spec_doc)):
+            target = run_dir.with_name(f"{run_dir.name}.stale-{old[:12]}")
+            if target.exists():
+                import shutil
+
+                shutil.rmtree(target)
+            run_dir.rename(target)
+
+    def _eval_key(self, row: Row, split: str, observations: str, limit: int) -> str:
+        """Digest of everything an evaluation's numbers depend on (run spec, spaces, source, episodes, code)."""
+        world = self.world(row.dataset, observations)
+        episodes = Path(world.episode_files()[split])
+        run_spec_doc = read_json(self.run_dir(row) / "spec.json") if row.trained else {}
+        doc = {"row": asdict(row) | {"row": "", "label": "", "group": ""}, "split": split, "observations": observations,
+               "lattice_spacing": self.profile.training.lattice_spacing, "limit": int(limit), "seed": self.seed,
+               "run_spec": run_spec_doc, "episodes": hashlib.sha256(episodes.read_bytes()).hexdigest(),
+               "code": code_version(*EVAL_CODE), "profile_env": asdict(self.profile.env)}
+        return result_files.spec_digest(doc)
+
+    def evaluate(self, row: Row, split: str, observations: str | None = None, limit: int = 0) -> dict[str, dict[str, Any]]:
+        """Per-episode stats of the row on a split (greedy; written as result files; reused while the key matches)."""
+        from vlnrepro.agents.action_spaces import action_space
+        from vlnrepro.training.trainer import evaluate_tasks, load_trained_policy, tokens_kind
+
+        obs = observations or self.profile.training.observations
+        out = self.run_dir(row)
+        if row.trained:
+            self.train(row)
+        name = row.split_name(split, obs, self.profile.training.observations)
+        key = self._eval_key(row, split, obs, limit)
+        index_path = out / "evaluations.json"
+        index = read_json(index_path) if index_path.exists() else {}
+        if index.get(name, {}).get("key") == key and result_files.result_paths(out, name)["stats_ep"].exists():
+            return result_files.read_stats(out, name)[1]
+        world = self.world(row.dataset, obs)
+        space = action_space(row.evaluated_actions)
+        policy, agent, tokens = None, row.agent, "words"
+        if row.trained:
+            spec, policy = load_trained_policy(out, world)
+            agent, tokens = "network", tokens_kind(spec.agent)
+        predictor = world.predictor() if space.needs_predictor else None
+        tasks = world.tasks(split, tokens, limit)
+        t0 = time.perf_counter()
+        per_episode, _, predictions = evaluate_tasks(tasks, space, world, policy, predictor, self.profile.training.batch_size,
+                                                     row.dataset, agent, self.seed, progress=self.progress)
+        seconds = time.perf_counter() - t0
+        if not row.trained:
+            result_files.write_spec(out, {"agent": row.agent, "actions": row.actions, "dataset": row.dataset,
+                                          "profile": self.profile.name, "seed": self.seed})
+        result_files.write_stats(out, name, per_episode)
+        result_files.write_predictions(out, name, predictions)
+        index = read_json(index_path) if index_path.exists() else {}
+        index[name] = {"key": key, "episodes": len(per_episode), "seconds": round(seconds, 2), "observations": obs}
+        atomic_write_json(index_path, index)
+        return result_files.read_stats(out, name)[1]
+
+    def time_per_episode(self, row: Row, split: str = "val_unseen", n: int = 10) -> float:
+        """Seconds per episode of exact inference (render + encode + act) on the split's first n episodes, one process."""
+        t0 = time.perf_counter()
+        stats = self.evaluate(row, split, "exact", n)
+        index = read_json(self.run_dir(row) / "evaluations.json")
+        seconds = index.get(row.split_name(split, "exact", self.profile.training.observations), {}).get("seconds")
+        return float(seconds if seconds is not None else time.perf_counter() - t0) / max(1, len(stats))
+
+
+def row_metrics(stats: Mapping[str, Mapping[str, Any]], columns: Sequence[str]) -> dict[str, float]:
+    """Mean of each metric column over the episodes (points for rates, metres for lengths; NaN-safe)."""
+    out = {}
+    for col in columns:
+        key, scale = METRICS[col]
+        vals = np.array([float(s[key]) for s in stats.values() if s.get(key) is not None], float)
+        vals = vals[np.isfinite(vals)]
+        out[col] = float(vals.mean() * scale) if len(vals) else float("nan")
+    return out
+
+
+def agent_table(rows: Sequence[Row], evaluations: Mapping[tuple[str, str], Mapping[str, Mapping[str, Any]]],
+                splits: Sequence[str], columns: Sequence[str], extra: Mapping[str, Mapping[str, Any]] | None = None) -> pd.DataFrame:
+    """One line per row: row, group, agent, actions, eval_actions, variant, then <prefix>_<metric> and <prefix>_episodes."""
+    records = []
+    for r in rows:
+        rec: dict[str, Any] = {"row": r.row, "group": r.group, "agent": r.label or r.agent, "train_actions": r.actions,
+                               "eval_actions": r.evaluated_actions, "variant": r.variant or ""}
+        for split in splits:
+            stats = evaluations.get((r.row, split), {})
+            prefix = SPLIT_PREFIX.get(split, split)
+            rec.update({f"{prefix}_{c}": v for c, v in row_metrics(stats, columns).items()})
+            rec[f"{prefix}_episodes"] = len(stats)
+        rec.update((extra or {}).get(r.row, {}))
+        records.append(rec)
+    return pd.DataFrame.from_records(records)
+
+
+def contrast(evals: Mapping[str, Mapping[str, Mapping[str, Any]]], weights: Mapping[str, float], metric: str, seed: int = 0,
+             offset: float = 0.0) -> Interval:
+    """Paired bootstrap of mean(sum_r weights[r] * metric(row r)) - offset over the episodes every row holds."""
+    key, scale = METRICS[metric]
+    shared = sorted(set.intersection(*(set(evals[r]) for r in weights)))
+    values = []
+    for e in shared:
+        v = [evals[r][e].get(key) for r in weights]
+        if all(x is not None for x in v):
+            values.append(sum(w * float(x) for w, x in zip(weights.values(), v)) * scale)
+    diffs = np.asarray(values, float)
+    diffs = diffs[np.isfinite(diffs)] - offset
+    return bootstrap(mean(diffs), len(diffs), seed=seed)
+
+
+def paired(a: Mapping[str, Mapping[str, Any]], b: Mapping[str, Mapping[str, Any]], metric: str, seed: int = 0,
+           offset: float = 0.0) -> Interval:
+    """Paired bootstrap of mean(metric(b) - metric(a)) - offset over the shared episode ids (points for rates)."""
+    return contrast({"a": a, "b": b}, {"b": 1.0, "a": -1.0}, metric, seed, offset)
+
+
+def better(evals: Mapping[str, Mapping[str, Mapping[str, Any]]], winner: str, loser: str, metric: str,
+           seed: int = 0, offset: float = 0.0) -> Claim:
+    """Claim 'row winner > row loser (+ offset) in metric' by paired bootstrap (margin in the metric's units)."""
+    iv = contrast(evals, {winner: 1.0, loser: -1.0}, metric, seed, offset)
+    shown = f" {-offset:+g}" if offset else ""
+    return bootstrap_claim(f"{metric} #{winner} > #{loser}{shown}", iv,
+                           f"{iv.estimate:+.2f} [{iv.lo:+.2f}, {iv.hi:+.2f}] over {iv.n_units} episodes")
+
+
+def within(name: str, evals: Mapping[str, Mapping[str, Mapping[str, Any]]], a: str, b: str, metric: str, tolerance: float,
+           seed: int = 0, id: str = "") -> Claim:
+    """Closeness: held when the paired 95% interval of metric(b) - metric(a) lies inside +-tolerance, not held when
+    it lies wholly outside, inconclusive otherwise (margin = tolerance - |estimate|)."""
+    iv = paired(evals[a], evals[b], metric, seed)
+    if -tolerance < iv.lo and iv.hi < tolerance:
+        outcome = HELD
+    elif iv.lo > tolerance or iv.hi < -tolerance:
+        outcome = NOT_HELD
+    else:
+        outcome = INCONCLUSIVE
+    return Claim(name, outcome == HELD, float(tolerance - abs(iv.estimate)),
+                 f"{metric} #{b} - #{a} = {iv.estimate:+.2f} [{iv.lo:+.2f}, {iv.hi:+.2f}] vs +-{tolerance:g} over {iv.n_units} episodes",
+                 outcome, (iv.lo, iv.hi), id)
+
+
+def above(stats: Mapping[str, Mapping[str, Any]], metric: str, threshold: float, seed: int = 0) -> Claim:
+    """Claim 'metric > threshold' by bootstrap over the row's episodes (points for rates)."""
+    key, scale = METRICS[metric]
+    vals = np.array([float(s[key]) * scale for s in stats.values() if s.get(key) is not None], float)
+    iv = bootstrap(mean(vals - threshold), len(vals), seed=seed)
+    return bootstrap_claim(f"{metric} > {threshold:g}", iv, f"{iv.estimate + threshold:.1f} over {iv.n_units} episodes")

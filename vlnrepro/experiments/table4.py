@@ -1,0 +1,180 @@
+"""Table 4 (graph vs predicted waypoints vs low-level) with its controls, claims and the exact-vs-lattice table.
+
+Rows 1-5 CMA, 6-10 VLN-BERT (EXPERIMENTS.md §6): trained on the graph, evaluated on the graph (#1/#6) and with
+predicted waypoints (#2/#7); trained with the frozen predictor (#3/#8), with waypoint augmentation (#4/#9);
+low-level (#5/#10). Controls: the oracle and the random agent of each evaluated action space and the
+no-language variants of the `predictor-aug` agents. `rows` picks which rows a run regenerates (the others are
+reported as not run); every run is trained once and shared with the other tables (AgentRunner).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import pandas as pd
+
+from vlnrepro.config import load_profile
+from vlnrepro.experiments.agent_tables import AgentRunner, Row, above, agent_table, better, contrast, row_metrics
+from vlnrepro.experiments.claims import all_of, bootstrap_claim
+from vlnrepro.experiments.results import Claim
+
+NOTEBOOK = "04_table4_graph_vs_predictor"
+COLUMNS = ("TL", "NE", "nDTW", "SR", "SPL")
+SPLITS = ("val_seen", "val_unseen")
+
+PAPER_ROWS: tuple[Row, ...] = tuple(
+    Row(str(base + i), agent, actions, eval_actions, label=label)
+    for base, agent, label in ((1, "cma", "CMA"), (6, "vlnbert", "VLN-BERT"))
+    for i, (actions, eval_actions) in enumerate((("graph", ""), ("graph", "predictor"), ("predictor", ""),
+                                                  ("predictor-aug", ""), ("lowlevel", "")))
+)
+CONTROL_ROWS: tuple[Row, ...] = (
+    *(Row(f"oracle:{a}", "oracle", a, group="control", label="oracle") for a in ("graph", "predictor", "lowlevel")),
+    *(Row(f"random:{a}", "random", a, group="control", label="random") for a in ("graph", "predictor", "lowlevel")),
+    Row("no-language:cma", "cma", "predictor-aug", variant="no-language", group="control", label="CMA"),
+    Row("no-language:vlnbert", "vlnbert", "predictor-aug", variant="no-language", group="control", label="VLN-BERT"),
+)
+ALL_ROWS = PAPER_ROWS + CONTROL_ROWS
+RANDOM_OF_SPACE = {"graph": "random:graph", "predictor": "random:predictor", "predictor-aug": "random:predictor",
+                   "lowlevel": "random:lowlevel"}
+
+
+@dataclass
+class Table4Result:
+    """Everything the notebook shows."""
+
+    table: pd.DataFrame
+    claims: list[Claim]
+    not_run: list[str]  # claims whose rows were not regenerated in this run
+    evaluations: dict[tuple[str, str], dict[str, Any]]
+    exact_vs_lattice: pd.DataFrame
+    timings: dict[str, float] = field(default_factory=dict)
+    rows: tuple[Row, ...] = ()
+
+    def figures(self) -> dict[str, float]:
+        """figures.json entries: oracle SR with predicted waypoints, and every row's val_unseen SR / SPL."""
+        out: dict[str, float] = {}
+        unseen = {r.row: self.evaluations.get((r.row, "val_unseen"), {}) for r in self.rows}
+        if unseen.get("oracle:predictor"):
+            out["oracle_sr_val_unseen_predictor"] = row_metrics(unseen["oracle:predictor"], ["SR"])["SR"]
+        for r, stats in unseen.items():
+            if stats:
+                m = row_metrics(stats, ["SR", "SPL"])
+                out[f"val_unseen_sr_{r}"], out[f"val_unseen_spl_{r}"] = m["SR"], m["SPL"]
+        return out
+
+
+def select_rows(ids: Sequence[str] | None) -> tuple[Row, ...]:
+    """The rows named by id (None / empty = all), in table order; ValueError for an unknown id."""
+    if not ids:
+        return ALL_ROWS
+    known = {r.row: r for r in ALL_ROWS}
+    unknown = [i for i in ids if str(i) not in known]
+    if unknown:
+        raise ValueError(f"Table 4 rows {unknown}: known rows are {list(known)}")
+    wanted = {str(i) for i in ids}
+    return tuple(r for r in ALL_ROWS if r.row in wanted)
+
+
+def table4_claims(evals: Mapping[str, Mapping[str, Any]], seed: int = 0) -> tuple[list[Claim], list[str]]:
+    """T4.* and S.* claims on val_unseen (evals: row id -> per-episode stats); claims with a missing row are listed."""
+    have = {k for k, v in evals.items() if v}
+    specs: list[tuple[str, str, list[str], Any]] = [
+        ("T4.graph", "graph beats low-level for both agents (SPL #1 > #5, #6 > #10)", ["1", "5", "6", "10"],
+         lambda: [better(evals, "1", "5", "SPL", seed), better(evals, "6", "10", "SPL", seed)]),
+        ("T4.transfer", "a graph-trained agent loses with predicted waypoints (SPL #2 < #1, #7 < #6)", ["1", "2", "6", "7"],
+         lambda: [better(evals, "1", "2", "SPL", seed), better(evals, "6", "7", "SPL", seed)]),
+        ("T4.trainpred", "training with the predictor beats graph transfer (SPL #3 > #2, #8 > #7)", ["2", "3", "7", "8"],
+         lambda: [better(evals, "3", "2", "SPL", seed), better(evals, "8", "7", "SPL", seed)]),
+        ("T4.aug", "waypoint augmentation helps (SR and SPL #4 > #3, #9 > #8)", ["3", "4", "8", "9"],
+         lambda: [better(evals, w, l, m, seed) for w, l in (("4", "3"), ("9", "8")) for m in ("SR", "SPL")]),
+        ("T4.gap", "predicted waypoints close the gap (SPL #4 > #5, #9 > #10; VLN-BERT's gain > CMA's)", ["4", "5", "9", "10"],
+         lambda: [better(evals, "4", "5", "SPL", seed), better(evals, "9", "10", "SPL", seed),
+                  bootstrap_claim("SPL (#9 - #10) - (#4 - #5) > 0",
+                                  contrast(evals, {"9": 1.0, "10": -1.0, "4": -1.0, "5": 1.0}, "SPL", seed))]),
+        ("T4.cma_aug_vs_graph", "CMA with augmented waypoints reaches CMA on the graph (SPL #4 >= #1 - 1)", ["1", "4"],
+         lambda: [better(evals, "4", "1", "SPL", seed, offset=-1.0)]),
+    ]
+    for agent in ("cma", "vlnbert"):
+        trained = "4" if agent == "cma" else "9"
+        specs.append((f"S.language.{agent}", f"the trained {agent} beats its no-language variant (SR, predictor-aug)",
+                      [trained, f"no-language:{agent}"], lambda t=trained, a=agent: [better(evals, t, f"no-language:{a}", "SR", seed)]))
+    for r in PAPER_ROWS + CONTROL_ROWS[-2:]:
+        rnd = RANDOM_OF_SPACE[r.evaluated_actions]
+        specs.append((f"S.random.{r.row}", f"row {r.row} beats the random agent of its action space (SR)", [r.row, rnd],
+                      lambda w=r.row, lo=rnd: [better(evals, w, lo, "SR", seed)]))
+    for space in ("graph", "predictor", "lowlevel"):
+        specs.append((f"S.oracle.{space}", f"oracle SR >= 95% with {space} actions", [f"oracle:{space}"],
+                      lambda s=space: [above(evals[f"oracle:{s}"], "SR", 95.0, seed)]))
+    claims, missing = [], []
+    for cid, text, needed, parts in specs:
+        if not set(needed) <= have:
+            missing.append(f"{cid} (needs rows {', '.join(n for n in needed if n not in have)})")
+            continue
+        claims.append(all_of(f"{cid}: {text}", parts(), id=cid))
+    return claims, missing
+
+
+def exact_vs_lattice(runner: AgentRunner, rows: Sequence[Row], split: str, episodes: int) -> pd.DataFrame:
+    """The same trained agents evaluated with exact and with lattice observations on the split's first episodes."""
+    records = []
+    for r in rows:
+        exact = runner.evaluate(r, split, "exact", episodes)
+        lattice_all = runner.evaluate(r, split, "lattice")
+        lattice = {k: v for k, v in lattice_all.items() if k in exact}
+        for name, stats in (("exact", exact), ("lattice", lattice)):
+            records.append({"row": r.row, "agent": r.label or r.agent, "actions": r.evaluated_actions, "observations": name,
+                            **row_metrics(stats, ["SR", "SPL", "nDTW"]), "episodes": len(stats)})
+        d = {m: contrast({"e": exact, "l": lattice}, {"l": 1.0, "e": -1.0}, m) for m in ("SR", "SPL", "nDTW")}
+        records.append({"row": r.row, "agent": r.label or r.agent, "actions": r.evaluated_actions,
+                        "observations": "lattice - exact", **{m: iv.estimate for m, iv in d.items()},
+                        "episodes": d["SR"].n_units, **{f"{m}_ci95": f"[{iv.lo:+.1f}, {iv.hi:+.1f}]" for m, iv in d.items()}})
+    return pd.DataFrame.from_records(records)
+
+
+def table4(profile: str, output_dir: str | Path, seed: int = 0, rows: Sequence[str] | None = None,
+           exact_episodes: int = 50, progress: bool = True) -> Table4Result:
+    """Train (once) and evaluate the chosen rows on val_seen + val_unseen; claims; exact-vs-lattice on trained rows."""
+    prof = load_profile(profile)
+    runner = AgentRunner(prof, output_dir, seed, progress)
+    chosen = select_rows(rows)
+    evals: dict[tuple[str, str], dict[str, Any]] = {}
+    timings: dict[str, float] = {}
+    for r in chosen:
+        t0 = time.perf_counter()
+        runner.train(r)
+        for split in SPLITS:
+            evals[(r.row, split)] = runner.evaluate(r, split)
+        timings[r.row] = time.perf_counter() - t0
+    table = agent_table(chosen, evals, SPLITS, COLUMNS)
+    claims, missing = table4_claims({r.row: evals.get((r.row, "val_unseen"), {}) for r in chosen}, seed)
+    trained = [r for r in chosen if r.trained and r.group == "paper"][:2]
+    evl = exact_vs_lattice(runner, trained, "val_unseen", exact_episodes) if trained and exact_episodes > 0 else pd.DataFrame()
+    return Table4Result(table, claims, missing, evals, evl, timings | runner.timings, chosen)
+
+
+def vs_paper(table: pd.DataFrame, paper: pd.DataFrame) -> pd.DataFrame:
+    """Our paper rows beside the paper's (same row ids), metric by metric."""
+    ours = table[table["group"] == "paper"].copy()
+    ours["row"] = ours["row"].astype(int)
+    cols = [f"{p}_{m}" for p in ("seen", "unseen") for m in COLUMNS]
+    merged = ours[["row", "agent", "train_actions", "eval_actions"] + cols].merge(paper[["row"] + cols], on="row",
+                                                                                   suffixes=("", "_paper"))
+    return merged[["row", "agent", "train_actions", "eval_actions"] + [c for m in cols for c in (m, f"{m}_paper")]]
+
+
+def plot_rows(ax: Any, table: pd.DataFrame, prefix: str = "unseen") -> None:
+    """Grouped bars of SR and SPL per row (paper rows, then controls) of one split prefix."""
+    import numpy as np
+
+    labels = [f"{r.row}\n{r.agent}\n{r.train_actions}" + (f"\n{r.variant}" if r.variant else "") for r in table.itertuples()]
+    x = np.arange(len(table))
+    for i, metric in enumerate(("SR", "SPL")):
+        ax.bar(x + (i - 0.5) * 0.4, table[f"{prefix}_{metric}"], 0.4, label=metric)
+    ax.set_xticks(x, labels, fontsize=6)
+    ax.set_ylabel("%")
+    ax.set_title(f"Table 4 rows, val_{prefix}")
+    ax.legend()
