@@ -37,7 +37,7 @@ the oracle says STOP. Nothing here raises on inf.
 from __future__ import annotations
 
 import math
-from typing import Hashable
+from typing import Callable, Hashable
 
 import networkx as nx
 import numpy as np
@@ -58,6 +58,7 @@ FOLLOWER_GOAL_RADIUS = 0.5
 STALL_PROGRESS = 0.05  # graph-select: getting less than this closer to the target node is no progress ...
 STALL_DECISIONS = 4  # ... and this many decisions without progress count as reaching it
 SUCCESS_RADIUS = 3.0  # metres (metrics: success = STOP within 3 m)
+MIN_MOVE = 0.1  # continuous teachers: a candidate whose execution moves less than this is blocked; never chosen while another moves
 FIXED_LOOKAHEAD = 4  # fixed:D: first moves tried by the two-move look-ahead when no single D-move gets closer
 DATASETS = ("r2r", "rxr")
 
@@ -113,6 +114,18 @@ def goal_distances(env: Env, points: np.ndarray, goal: np.ndarray) -> np.ndarray
     if fld is None:
         return np.full(len(pts), math.inf)
     return np.array([field_distance(env, p, fld) for p in pts])
+
+
+def snapped_geodesic(env: Env) -> Callable[[np.ndarray, np.ndarray], float]:
+    """dist(a, b): geodesic a -> b, a position just off the walkable cells (after a slide) snapped onto b's island as
+    the oracles do (field_distance); inf only when b is off the map or a has no island near it."""
+    return lambda a, b: float(goal_distances(env, np.asarray(a, np.float64)[None], b)[0])
+
+
+def moving(start: np.ndarray, ends: np.ndarray, min_move: float = MIN_MOVE) -> np.ndarray:
+    """Which simulated executions move the agent at least min_move metres (horizontally) from start."""
+    e = np.asarray(ends, np.float64).reshape(-1, 3)
+    return np.hypot(e[:, 0] - start[0], e[:, 2] - start[2]) >= min_move
 
 
 def grid_point(env: Env, p: np.ndarray, window: int = 3) -> np.ndarray:
@@ -275,18 +288,20 @@ class Oracle:
         if self.dataset == "r2r":
             if d_now < ORACLE_STOP_RADIUS:
                 return cands.stop_index
-            ends = [simulate(self.space, env, cands, i).position for i in range(cands.k)]
-            d = goal_distances(env, np.array(ends).reshape(-1, 3), self.goal)
+            ends = np.array([simulate(self.space, env, cands, i).position for i in range(cands.k)]).reshape(-1, 3)
+            d = goal_distances(env, ends, self.goal)
             if d_now < SUCCESS_RADIUS and not np.any(d < d_now):
                 return cands.stop_index
-            return argmin_finite(d, cands.stop_index)
+            moves = moving(start, ends)
+            return argmin_finite(np.where(moves, d, np.inf) if moves.any() else d, cands.stop_index)
         sub = self._update_subgoal()
         if self.progress == len(self._ref) - 1 and d_now < ORACLE_STOP_RADIUS:
             return cands.stop_index
         results = [simulate(self.space, env, cands, i) for i in range(cands.k)]
         ends = np.array([r.position for r in results]).reshape(-1, 3)
         costs = goal_distances(env, ends, sub) + np.array([r.travelled(start) for r in results])
-        return argmin_finite(costs, cands.stop_index)
+        moves = moving(start, ends)
+        return argmin_finite(np.where(moves, costs, np.inf) if moves.any() else costs, cands.stop_index)
 
     def _follower(self) -> int:
         """Shortest-path follower's next action (goal radius per module doc); fixed:D checks its D-metre FORWARD."""

@@ -11,7 +11,9 @@ from vlnrepro.experiments.results import (
     record_claims,
     record_figures,
     save_figure,
+    table_links,
     to_markdown,
+    verdict_counts,
     verdict_table,
     write_table,
 )
@@ -19,6 +21,6 @@ from vlnrepro.experiments.results import (
 __all__ = [
     "Claim", "RunCache", "all_of", "at_most", "claims_frame", "compare", "evaluate", "find_repo_root", "greater",
     "less", "load_results", "pairwise", "paper_facts", "paper_table", "record_claims", "record_figures",
-    "resolve_notebook_paths", "save_figure", "spec_hash", "summary", "sync_paper_tables", "to_markdown",
-    "verdict_table", "write_table",
+    "resolve_notebook_paths", "save_figure", "spec_hash", "summary", "sync_paper_tables", "table_links",
+    "to_markdown", "verdict_counts", "verdict_table", "write_table",
 ]

@@ -32,7 +32,8 @@ SPLIT_PREFIX = {"val_seen": "seen", "val_unseen": "unseen", "test": "test"}
 EVAL_CODE = ("vlnrepro.training.trainer", "vlnrepro.training.world", "vlnrepro.metrics")
 # metric column -> (per-episode key, scale): SR / SPL / nDTW / SDTW / OSR in points, TL / NE in metres
 METRICS = {"TL": ("path_length", 1.0), "NE": ("distance_to_goal", 1.0), "OSR": ("oracle_success", 100.0),
-           "nDTW": ("ndtw", 100.0), "SDTW": ("sdtw", 100.0), "SR": ("success", 100.0), "SPL": ("spl", 100.0)}
+           "nDTW": ("ndtw", 100.0), "SDTW": ("sdtw", 100.0), "SR": ("success", 100.0), "SPL": ("spl", 100.0),
+           "Time": ("seconds", 1.0)}
 
 
 @dataclass(frozen=True)
@@ -173,13 +174,58 @@ class AgentRunner:
         atomic_write_json(index_path, index)
         return result_files.read_stats(out, name)[1]
 
-    def time_per_episode(self, row: Row, split: str = "val_unseen", n: int = 10) -> float:
-        """Seconds per episode of exact inference (render + encode + act) on the split's first n episodes, one process."""
-        t0 = time.perf_counter()
-        stats = self.evaluate(row, split, "exact", n)
-        index = read_json(self.run_dir(row) / "evaluations.json")
-        seconds = index.get(row.split_name(split, "exact", self.profile.training.observations), {}).get("seconds")
-        return float(seconds if seconds is not None else time.perf_counter() - t0) / max(1, len(stats))
+    def time_episodes(self, row: Row, split: str = "val_unseen", n: int = 10) -> dict[str, float]:
+        """Seconds of exact inference (render + encode + act, one episode at a time, one process) per episode id of the
+        split's first n episodes; cached in evaluations.json under its key (timings are not rerun while it matches)."""
+        from vlnrepro.agents.action_spaces import action_space
+        from vlnrepro.training.trainer import evaluate_tasks, load_trained_policy, tokens_kind
+
+        out = self.run_dir(row)
+        if row.trained:
+            self.train(row)
+        name = f"time:{row.split_name(split)}:{int(n)}"
+        key = self._eval_key(row, split, "exact", n)
+        index_path = out / "evaluations.json"
+        index = read_json(index_path) if index_path.exists() else {}
+        if index.get(name, {}).get("key") == key:
+            return {str(k): float(v) for k, v in index[name]["seconds_per_episode"].items()}
+        world = self.world(row.dataset, "exact")
+        space = action_space(row.evaluated_actions)
+        policy, agent, tokens = None, row.agent, "words"
+        if row.trained:
+            spec, policy = load_trained_policy(out, world)
+            agent, tokens = "network", tokens_kind(spec.agent)
+        predictor = world.predictor() if space.needs_predictor else None
+        seconds = {}
+        for task in world.tasks(split, tokens, n):
+            t0 = time.perf_counter()
+            evaluate_tasks([task], space, world, policy, predictor, 1, row.dataset, agent, self.seed, progress=False)
+            seconds[str(task.episode.episode_id)] = time.perf_counter() - t0
+        out.mkdir(parents=True, exist_ok=True)
+        index = read_json(index_path) if index_path.exists() else {}
+        index[name] = {"key": key, "episodes": len(seconds), "seconds_per_episode": seconds}
+        atomic_write_json(index_path, index)
+        return seconds
+
+    def regenerate(self, rows: Sequence[Row], splits: Sequence[str], time_split: str = "", time_episodes: int = 0
+                   ) -> tuple[dict[tuple[str, str], dict[str, Any]], dict[str, dict[str, float]]]:
+        """Train (once) and evaluate every row on the splits, and time exact inference when asked: (evals, times)."""
+        evals: dict[tuple[str, str], dict[str, Any]] = {}
+        times: dict[str, dict[str, float]] = {}
+        for r in rows:
+            t0 = time.perf_counter()
+            self.train(r)
+            for split in splits:
+                evals[(r.row, split)] = self.evaluate(r, split)
+            if time_split and time_episodes > 0:
+                times[r.row] = self.time_episodes(r, time_split, time_episodes)
+            self.timings[f"row {r.row}"] = time.perf_counter() - t0
+        return evals, times
+
+
+def seconds_stats(times: Mapping[str, float]) -> dict[str, dict[str, float]]:
+    """Per-episode timings as stats rows ({id: {"seconds": s}}) for the paired bootstrap."""
+    return {k: {"seconds": float(v)} for k, v in times.items()}
 
 
 def row_metrics(stats: Mapping[str, Mapping[str, Any]], columns: Sequence[str]) -> dict[str, float]:

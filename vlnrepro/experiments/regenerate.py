@@ -20,6 +20,9 @@ STATUS_FILE = "status.json"
 CACHE_REPORT_FILE = "cache_report.json"  # per notebook of the latest regeneration: every cache entry reused or built
 KERNEL = "vlnrepro"
 SUMMARY_PREFIX = "99_"
+# notebooks that read what later-named ones build (the agent walkthrough reads notebook 03's predictor and the
+# agent tables' trained runs): they run after every other notebook but the summary
+LATE = ("00_agent_walkthrough",)
 
 
 @dataclass(frozen=True)
@@ -44,7 +47,7 @@ class NotebookResult:
 def discover(only: Sequence[str] = (), notebook_dir: Path = NOTEBOOK_DIR) -> list[Path]:
     """Notebooks in run order; `only` keeps those whose stem equals or starts with one of the names."""
     books = sorted((p for p in notebook_dir.glob("*.ipynb") if not p.name.startswith(".")),
-                   key=lambda p: (p.stem.startswith(SUMMARY_PREFIX), p.stem))  # the summary reads all others: last
+                   key=lambda p: (p.stem.startswith(SUMMARY_PREFIX), p.stem in LATE, p.stem))  # the summary reads all others: last
     if only:
         books = [p for p in books if any(p.stem == n or p.stem.startswith(n) for n in only)]
         if not books:

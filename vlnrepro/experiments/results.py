@@ -129,6 +129,26 @@ def verdict_table(claims_json: dict[str, list[dict[str, Any]]]) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=["notebook", "id", "claim", "held", "verdict", "margin", "ci95", "detail"])
 
 
+def verdict_counts(table: pd.DataFrame) -> pd.DataFrame:
+    """Claims per verdict (held / not held / inconclusive) per notebook, with a total row."""
+    if table.empty:
+        return pd.DataFrame(columns=["notebook", "held", "not held", "inconclusive", "claims"])
+    counts = pd.crosstab(table["notebook"], table["verdict"].str.lower())
+    for v in ("held", "not held", "inconclusive"):
+        if v not in counts:
+            counts[v] = 0
+    counts = counts[["held", "not held", "inconclusive"]]
+    counts.loc["all"] = counts.sum()
+    counts["claims"] = counts.sum(axis=1)
+    return counts.reset_index().rename(columns={"index": "notebook"})
+
+
+def table_links(output_dir: str | Path) -> pd.DataFrame:
+    """The markdown tables of an output folder, one per line, with the notebook each belongs to (file stem prefix)."""
+    paths = sorted(Path(output_dir).glob("*.md"))
+    return pd.DataFrame([{"table": p.stem, "file": p.name} for p in paths if not p.stem.startswith("99_")], columns=["table", "file"])
+
+
 def to_markdown(df: pd.DataFrame, floatfmt: str = ".2f") -> str:
     """Markdown table of a DataFrame (no extra dependency)."""
     cols = [str(c) for c in df.columns]

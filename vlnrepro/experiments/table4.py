@@ -9,7 +9,6 @@ reported as not run); every run is trained once and shared with the other tables
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping, Sequence
@@ -141,19 +140,12 @@ def table4(profile: str, output_dir: str | Path, seed: int = 0, rows: Sequence[s
     prof = load_profile(profile)
     runner = AgentRunner(prof, output_dir, seed, progress)
     chosen = select_rows(rows)
-    evals: dict[tuple[str, str], dict[str, Any]] = {}
-    timings: dict[str, float] = {}
-    for r in chosen:
-        t0 = time.perf_counter()
-        runner.train(r)
-        for split in SPLITS:
-            evals[(r.row, split)] = runner.evaluate(r, split)
-        timings[r.row] = time.perf_counter() - t0
+    evals, _ = runner.regenerate(chosen, SPLITS)
     table = agent_table(chosen, evals, SPLITS, COLUMNS)
     claims, missing = table4_claims({r.row: evals.get((r.row, "val_unseen"), {}) for r in chosen}, seed)
     trained = [r for r in chosen if r.trained and r.group == "paper"][:2]
     evl = exact_vs_lattice(runner, trained, "val_unseen", exact_episodes) if trained and exact_episodes > 0 else pd.DataFrame()
-    return Table4Result(table, claims, missing, evals, evl, timings | runner.timings, chosen)
+    return Table4Result(table, claims, missing, evals, evl, dict(runner.timings), chosen)
 
 
 def vs_paper(table: pd.DataFrame, paper: pd.DataFrame) -> pd.DataFrame:

@@ -23,7 +23,7 @@ from vlnrepro.agents.action_spaces import ActionSpace
 from vlnrepro.agents.candidates import build_candidates, nearest_node
 from vlnrepro.agents.execution import execute
 from vlnrepro.agents.networks import Policy, candidate_to_logit_index, logit_to_candidate_index, pad_candidates
-from vlnrepro.agents.oracles import Oracle
+from vlnrepro.agents.oracles import Oracle, snapped_geodesic
 from vlnrepro.agents.random_policy import random_action
 from vlnrepro.agents.types import LOWLEVEL, N_VIEWS, SELECT, Candidates, Observation
 from vlnrepro.data.episodes import episode_record
@@ -76,11 +76,12 @@ def start(task: EpisodeTask, env: Env, space: ActionSpace, graph: Any, dataset: 
 
 
 def episode_stats(live: Live) -> dict[str, Any]:
-    """Result-file keys of a finished episode (vlnrepro.metrics: geodesic NE / OSR, Euclidean TL / nDTW)."""
+    """Result-file keys of a finished episode (vlnrepro.metrics: geodesic NE / OSR — a slide's end just off the walkable
+    cells snapped back as the oracles do, so NE is not inf there — Euclidean TL / nDTW)."""
     positions = np.array([e["position"] for e in live.trajectory], float)
     env, goal = live.env, live.task.goal
     m = metrics.episode_metrics(positions, live.task.reference, goal, env.geodesic(positions[0], goal),
-                                called_stop=live.stopped, dist=env.geodesic, dtw_dist=None)
+                                called_stop=live.stopped, dist=snapped_geodesic(env), dtw_dist=None)
     return {"steps_taken": live.actions, "distance_to_goal": m["NE"], "success": m["SR"], "oracle_success": m["OSR"],
             "path_length": m["TL"], "collisions": live.collisions, "spl": m["SPL"], "ndtw": m["nDTW"], "sdtw": m["SDTW"],
             "decisions": live.decisions, "escapes": live.escapes}

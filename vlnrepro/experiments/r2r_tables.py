@@ -1,0 +1,196 @@
+"""Tables 1, 2 and A1 (EXPERIMENTS.md §6): the value of high-level actions, the fixed forward distance, and agents on
+the raw MP3D-like vs the constructed graph. Rows are `agent_tables.Row`s; runs shared with Table 4 are trained once.
+
+Time columns: seconds per episode of exact inference (render + encode + act, one episode at a time, one process) on
+the first `time_episodes` val-unseen episodes, the same episodes for every row (paired for the Time claims).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+import pandas as pd
+
+from vlnrepro.config import load_profile
+from vlnrepro.experiments.agent_tables import AgentRunner, Row, agent_table, better, row_metrics, seconds_stats, within
+from vlnrepro.experiments.claims import all_of
+from vlnrepro.experiments.results import Claim
+
+SPLITS = ("val_seen", "val_unseen")
+COLUMNS = ("NE", "nDTW", "SR", "SPL")
+
+TABLE1_NOTEBOOK = "01_table1_high_level_actions"
+TABLE1_ROWS = (Row("1", "cma", "graph", label="CMA"), Row("2", "cma", "graph-select", label="CMA"),
+               Row("3", "cma", "graph-teleport", label="CMA"), Row("4", "cma", "lowlevel", label="CMA"))
+TABLE1_FLAGS = {"1": (1, 1), "2": (1, 0), "3": (0, 1), "4": (0, 0)}  # (select, teleport) as in the paper's table
+
+TABLE2_NOTEBOOK = "02_table2_fixed_forward_distance"
+TABLE2_ROWS = (Row("1", "cma", "lowlevel", label="CMA"), Row("2", "cma", "fixed:1", label="CMA"),
+               Row("3", "cma", "fixed:2", label="CMA"), Row("4", "cma", "fixed:3", label="CMA"),
+               Row("5", "cma", "fixed-select:0.25", label="CMA"), Row("6", "cma", "fixed-select:1", label="CMA"),
+               Row("7", "cma", "fixed-select:2", label="CMA"), Row("8", "cma", "fixed-select:3", label="CMA"))
+TABLE2_FLAGS = {"1": (0, 0.25), "2": (0, 1.0), "3": (0, 2.0), "4": (0, 3.0), "5": (1, 0.25), "6": (1, 1.0), "7": (1, 2.0), "8": (1, 3.0)}
+
+TABLEA1_NOTEBOOK = "tableA1_agents_mp3d_vs_habitat_graphs"
+TABLEA1_ROWS = (Row("CMA:mp3d", "cma", "mp3d-graph", label="CMA"), Row("CMA:habitat", "cma", "graph", label="CMA"),
+                Row("VLN-BERT:mp3d", "vlnbert", "mp3d-graph", label="VLN-BERT"),
+                Row("VLN-BERT:habitat", "vlnbert", "graph", label="VLN-BERT"))
+TABLEA1_COLUMNS = ("TL", "NE", "SR", "SPL")
+
+
+@dataclass
+class AgentTableResult:
+    """What a table notebook shows: the table, claims, claims not run, evaluations, timings."""
+
+    table: pd.DataFrame
+    claims: list[Claim]
+    not_run: list[str]
+    evaluations: dict[tuple[str, str], dict[str, Any]]
+    times: dict[str, dict[str, float]] = field(default_factory=dict)
+    timings: dict[str, float] = field(default_factory=dict)
+
+    def figures(self, prefix: str) -> dict[str, float]:
+        """figures.json entries: val_unseen SR / SPL (and seconds per episode) of every row."""
+        out: dict[str, float] = {}
+        for (row, split), stats in self.evaluations.items():
+            if split == "val_unseen" and stats:
+                m = row_metrics(stats, ["SR", "SPL"])
+                out[f"{prefix}_unseen_sr_{row}"], out[f"{prefix}_unseen_spl_{row}"] = m["SR"], m["SPL"]
+        for row, t in self.times.items():
+            if t:
+                out[f"{prefix}_time_s_{row}"] = float(np.mean(list(t.values())))
+        return out
+
+
+def _claims(specs: Sequence[tuple[str, str, Sequence[str], Callable[[], list[Claim]]]], have: set[str]) -> tuple[list[Claim], list[str]]:
+    """all_of claims of the specs whose rows all have results; the others listed as not run."""
+    claims, missing = [], []
+    for cid, text, needed, parts in specs:
+        if not set(needed) <= have:
+            missing.append(f"{cid} (needs rows {', '.join(n for n in needed if n not in have)})")
+            continue
+        claims.append(all_of(f"{cid}: {text}", parts(), id=cid))
+    return claims, missing
+
+
+def _time_table(times: Mapping[str, Mapping[str, float]]) -> dict[str, dict[str, Any]]:
+    """{row: {"time_s_per_episode": mean, "time_episodes": n}}."""
+    return {r: {"time_s_per_episode": float(np.mean(list(t.values()))) if t else float("nan"), "time_episodes": len(t)}
+            for r, t in times.items()}
+
+
+def table1_claims(evals: Mapping[str, Mapping[str, Any]], times: Mapping[str, Mapping[str, float]], seed: int = 0) -> tuple[list[Claim], list[str]]:
+    """T1.select, T1.close, T1.time on val_unseen (times: per-episode exact seconds)."""
+    t = {r: seconds_stats(v) for r, v in times.items()}
+    specs = [
+        ("T1.select", "view selection helps (SR and SPL #1 > #3, #2 > #4)", ["1", "2", "3", "4"],
+         lambda: [better(evals, w, lo, m, seed) for w, lo in (("1", "3"), ("2", "4")) for m in ("SR", "SPL")]),
+        ("T1.close", "knowing navigable directions gets close to the graph (|SR #2 - SR #1| within 5 points)", ["1", "2"],
+         lambda: [within("SR #2 vs #1", evals, "1", "2", "SR", 5.0, seed)]),
+    ]
+    claims, missing = _claims(specs, {k for k, v in evals.items() if v})
+    tc, tm = _claims([("T1.time", "teleportation is faster (Time #1 < #2, #3 < #4)", ["1", "2", "3", "4"],
+                       lambda: [better(t, lo, w, "Time", seed) for w, lo in (("1", "2"), ("3", "4"))])], {k for k, v in t.items() if v})
+    return claims + tc, missing + tm
+
+
+def table2_claims(evals: Mapping[str, Mapping[str, Any]], times: Mapping[str, Mapping[str, float]], seed: int = 0) -> tuple[list[Claim], list[str]]:
+    """T2.select and T2.time on val_unseen."""
+    t = {r: seconds_stats(v) for r, v in times.items()}
+    pairs = (("5", "1"), ("6", "2"), ("7", "3"), ("8", "4"))
+    specs = [("T2.select", "view selection beats no selection at every distance (SR and SPL #5 > #1, #6 > #2, #7 > #3, #8 > #4)",
+              [r for p in pairs for r in p], lambda: [better(evals, w, lo, m, seed) for w, lo in pairs for m in ("SR", "SPL")])]
+    claims, missing = _claims(specs, {k for k, v in evals.items() if v})
+    chain = (("1", "2"), ("2", "3"), ("3", "4"), ("5", "6"), ("6", "7"), ("7", "8"))
+    tc, tm = _claims([("T2.time", "longer forward steps are faster (Time decreases with D in both groups)",
+                       [str(i) for i in range(1, 9)], lambda: [better(t, slow, fast, "Time", seed) for slow, fast in chain])],
+                     {k for k, v in t.items() if v})
+    return claims + tc, missing + tm
+
+
+def tableA1_claims(evals: Mapping[tuple[str, str], Mapping[str, Any]], seed: int = 0) -> tuple[list[Claim], list[str]]:
+    """A1.mp3d: SR on the raw MP3D-like graph > on the constructed graph, seen and unseen, both agents."""
+    parts_needed = [f"{a}:{g}" for a in ("CMA", "VLN-BERT") for g in ("mp3d", "habitat")]
+    have = {r for (r, s), v in evals.items() if v and s == "val_unseen"} & {r for (r, s), v in evals.items() if v and s == "val_seen"}
+
+    def parts() -> list[Claim]:
+        out = []
+        for split in SPLITS:
+            per = {r: evals[(r, split)] for r in parts_needed}
+            out += [better(per, f"{a}:mp3d", f"{a}:habitat", "SR", seed) for a in ("CMA", "VLN-BERT")]
+        return out
+
+    return _claims([("A1.mp3d", "agents on the raw MP3D-like graph reach higher SR than on the constructed graph (seen and unseen)",
+                     parts_needed, parts)], have)
+
+
+def _run(profile: str, output_dir: str | Path, seed: int, rows: Sequence[Row], time_episodes: int, progress: bool) -> tuple[AgentRunner, Any, Any]:
+    """Train + evaluate rows (and time them when asked)."""
+    runner = AgentRunner(load_profile(profile), output_dir, seed, progress)
+    evals, times = runner.regenerate(rows, SPLITS, "val_unseen" if time_episodes > 0 else "", time_episodes)
+    return runner, evals, times
+
+
+def _flag_columns(table: pd.DataFrame, flags: Mapping[str, tuple[Any, Any]], names: tuple[str, str]) -> pd.DataFrame:
+    """The paper's row descriptors (e.g. select / teleport) as columns after `row`."""
+    for i, name in enumerate(names):
+        table.insert(1 + i, name, [flags[r][i] for r in table["row"]])
+    return table
+
+
+def table1(profile: str, output_dir: str | Path, seed: int = 0, time_episodes: int = 10, progress: bool = True) -> AgentTableResult:
+    """Table 1: CMA with graph / graph-select / graph-teleport / low-level actions."""
+    runner, evals, times = _run(profile, output_dir, seed, TABLE1_ROWS, time_episodes, progress)
+    table = _flag_columns(agent_table(TABLE1_ROWS, evals, SPLITS, COLUMNS, _time_table(times)), TABLE1_FLAGS, ("select", "teleport"))
+    claims, missing = table1_claims({r.row: evals[(r.row, "val_unseen")] for r in TABLE1_ROWS}, times, seed)
+    return AgentTableResult(table, claims, missing, evals, times, dict(runner.timings))
+
+
+def table2(profile: str, output_dir: str | Path, seed: int = 0, time_episodes: int = 10, progress: bool = True) -> AgentTableResult:
+    """Table 2: CMA with low-level / fixed:D / fixed-select:D actions."""
+    runner, evals, times = _run(profile, output_dir, seed, TABLE2_ROWS, time_episodes, progress)
+    table = _flag_columns(agent_table(TABLE2_ROWS, evals, SPLITS, COLUMNS, _time_table(times)), TABLE2_FLAGS, ("select", "dist_m"))
+    claims, missing = table2_claims({r.row: evals[(r.row, "val_unseen")] for r in TABLE2_ROWS}, times, seed)
+    return AgentTableResult(table, claims, missing, evals, times, dict(runner.timings))
+
+
+def tableA1(profile: str, output_dir: str | Path, seed: int = 0, progress: bool = True) -> AgentTableResult:
+    """Table A1: CMA and VLN-BERT trained and evaluated on the raw MP3D-like vs the constructed graph."""
+    runner, evals, _ = _run(profile, output_dir, seed, TABLEA1_ROWS, 0, progress)
+    records = []
+    for agent in ("CMA", "VLN-BERT"):
+        for split in SPLITS:
+            rec: dict[str, Any] = {"agent": agent, "val": split.replace("val_", "")}
+            for graph in ("mp3d", "habitat"):
+                stats = evals[(f"{agent}:{graph}", split)]
+                rec.update({f"{graph}_{c}": v for c, v in row_metrics(stats, TABLEA1_COLUMNS).items()})
+                rec[f"{graph}_episodes"] = len(stats)
+            records.append(rec)
+    claims, missing = tableA1_claims(evals, seed)
+    return AgentTableResult(pd.DataFrame.from_records(records), claims, missing, evals, {}, dict(runner.timings))
+
+
+def vs_paper(table: pd.DataFrame, paper: pd.DataFrame, on: Sequence[str], metrics: Sequence[str]) -> pd.DataFrame:
+    """Ours beside the paper's on the key columns, metric by metric (`<m>` and `<m>_paper`)."""
+    ours = table.copy()
+    for k in on:
+        ours[k] = ours[k].astype(str)
+    theirs = paper.copy()
+    for k in on:
+        theirs[k] = theirs[k].astype(str)
+    merged = ours[list(on) + list(metrics)].merge(theirs[list(on) + list(metrics)], on=list(on), suffixes=("", "_paper"))
+    return merged[list(on) + [c for m in metrics for c in (m, f"{m}_paper")]]
+
+
+def plot_fixed_distance(axes: Sequence[Any], table: pd.DataFrame) -> None:
+    """SR, SPL and Time against D for the two groups (no selection / view selection) of Table 2."""
+    for ax, col, label in zip(axes, ("unseen_SR", "unseen_SPL", "time_s_per_episode"), ("SR (%)", "SPL (%)", "s / episode")):
+        for sel, name in ((0, "no selection (fixed:D)"), (1, "view selection (fixed-select:D)")):
+            part = table[table["select"] == sel].sort_values("dist_m")
+            ax.plot(part["dist_m"], part[col], "o-", label=name)
+        ax.set_xlabel("forward distance D (m)")
+        ax.set_ylabel(label)
+    axes[0].legend(fontsize=7)
