@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from vlnrepro.agents.types import LOWLEVEL, SELECT
 
@@ -142,4 +142,11 @@ def action_space(name: str) -> ActionSpace:
     if space is None:
         raise ValueError(f"unknown action space {name!r}: expected one of {', '.join(ACTION_SPACE_NAMES)} "
                          "(D a positive multiple of 0.25 m, e.g. fixed:1, fixed-select:0.25)")
+    return space
+
+
+def capped(space: ActionSpace, max_steps: int) -> ActionSpace:
+    """The space with its step limit lowered to max_steps (> 0; a profile's cap, e.g. smoke's), else unchanged."""
+    if max_steps > 0 and space.max_steps > max_steps:
+        return replace(space, max_steps=int(max_steps))
     return space

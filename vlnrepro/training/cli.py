@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from vlnrepro.agents.action_spaces import action_space
+from vlnrepro.agents.action_spaces import action_space, capped
 from vlnrepro.config import load_profile
 from vlnrepro.training import result_files
 from vlnrepro.training.world import World
@@ -78,7 +78,7 @@ def evaluate_benchmark(args: argparse.Namespace) -> dict[str, Path]:
         train_actions, tokens = args.actions, "words"
         out = Path(args.out) if args.out else runs_root(args.profile) / result_files.run_id(dataset, agent, args.actions, args.seed)
     eval_actions = args.eval_actions or args.actions or train_actions
-    space = action_space(eval_actions)
+    space = capped(action_space(eval_actions), profile.training.max_actions)
     predictor = world.predictor() if space.needs_predictor else None
     tasks = world.tasks(args.split, tokens, profile.training.max_episodes_eval)
     per_episode, _, predictions = evaluate_tasks(tasks, space, world, policy, predictor, profile.training.batch_size, dataset,
@@ -156,7 +156,7 @@ def inference_command(args: argparse.Namespace) -> Path:
     spec_doc = result_files.read_json(run_dir / "spec.json") if (run_dir / "spec.json").exists() else {}
     world = World(profile, cache_dir(args.profile), 0, spec_doc.get("dataset", "r2r"))
     spec, policy = load_trained_policy(run_dir, world)
-    space = action_space(spec.actions)
+    space = capped(action_space(spec.actions), spec.max_actions)
     predictor = world.predictor() if space.needs_predictor else None
     tasks = world.tasks(args.split, tokens_kind(spec.agent))
     _, _, predictions = evaluate_tasks(tasks, space, world, policy, predictor, profile.training.batch_size, spec.dataset)

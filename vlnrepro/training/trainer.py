@@ -23,7 +23,7 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from vlnrepro.agents.action_spaces import action_space
+from vlnrepro.agents.action_spaces import action_space, capped
 from vlnrepro.agents.networks import PolicyConfig, build_policy
 from vlnrepro.code_version import code_version
 from vlnrepro.config import Profile, load_profile
@@ -59,6 +59,7 @@ class RunSpec:
     decay_every: int = 5
     max_train_episodes: int = 0  # 0 = all
     max_eval_episodes: int = 0  # val_seen episodes for model selection (0 = all)
+    max_actions: int = 0  # step cap of long spaces (agents.action_spaces.capped; 0 = none)
     observations: str = "lattice"  # observation source of training and model selection (vlnrepro.training.world)
     lattice_spacing: float = 0.25
     code: str = ""
@@ -90,7 +91,7 @@ def run_spec(profile: Profile | str, dataset: str, agent: str, actions: str, var
     lr = t.lr_cma if agent == "cma" else t.lr_vlnbert
     return RunSpec(prof.name, dataset, agent, actions, variant, seed, t.epochs, t.batch_size, lr,
                    ratio=RATIOS.get((dataset, agent), 0.75), max_train_episodes=t.max_episodes_train,
-                   max_eval_episodes=t.max_episodes_eval, observations=t.observations, lattice_spacing=t.lattice_spacing,
+                   max_eval_episodes=t.max_episodes_eval, max_actions=t.max_actions, observations=t.observations, lattice_spacing=t.lattice_spacing,
                    code=code_version(*TRAINER_CODE))
 
 
@@ -147,7 +148,7 @@ def train(spec: RunSpec, run_dir: str | Path, world: World | None = None, progre
         return read_json(run_dir / "result.json")
     world = world or World(load_profile(spec.profile), Path("results") / spec.profile / "cache", 0, spec.dataset, spec.observations)
     _check_world(spec, world)
-    space = action_space(spec.actions)
+    space = capped(action_space(spec.actions), spec.max_actions)
     policy = build_run_policy(spec, world)
     opt = torch.optim.AdamW([p for p in policy.parameters() if p.requires_grad], lr=spec.lr, weight_decay=spec.weight_decay)
     rng = np.random.default_rng([spec.seed, 7])
