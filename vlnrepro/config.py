@@ -89,10 +89,9 @@ class AgentTrainingConfig:
     batch_size: int = 16
     lr_cma: float = 2.5e-4
     lr_vlnbert: float = 1e-5
-    max_steps: int = 20
+    max_steps: int = 20  # decisions of high-level spaces; below 20 (smoke) long spaces are capped (training.trainer.action_cap)
     max_episodes_train: int = 0  # 0 = all
     max_episodes_eval: int = 0  # 0 = all
-    max_actions: int = 0  # cap on an episode's steps in spaces with more than 20 (low-level, short steps); 0 = the space's own
     observations: str = "lattice"  # "lattice": nearest pose of per-house precomputed features; "exact": render + encode
     lattice_spacing: float = 0.25  # metres between lattice points (headings every 15 deg)
 
@@ -100,8 +99,6 @@ class AgentTrainingConfig:
         """Validate the observation source."""
         if self.observations not in OBSERVATION_SOURCES:
             raise ConfigError(f"training.observations: {self.observations!r}, expected one of {OBSERVATION_SOURCES}")
-        if self.max_actions < 0:
-            raise ConfigError(f"training.max_actions: {self.max_actions!r} must be >= 0 (0 = no cap)")
         if not self.lattice_spacing > 0:
             raise ConfigError(f"training.lattice_spacing: {self.lattice_spacing!r} must be > 0")
 

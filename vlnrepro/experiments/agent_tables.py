@@ -140,7 +140,7 @@ class AgentRunner:
     def evaluate(self, row: Row, split: str, observations: str | None = None, limit: int = 0) -> dict[str, dict[str, Any]]:
         """Per-episode stats of the row on a split (greedy; written as result files; reused while the key matches)."""
         from vlnrepro.agents.action_spaces import action_space, capped
-        from vlnrepro.training.trainer import evaluate_tasks, load_trained_policy, tokens_kind
+        from vlnrepro.training.trainer import action_cap, evaluate_tasks, load_trained_policy, tokens_kind
 
         obs = observations or self.profile.training.observations
         out = self.run_dir(row)
@@ -153,7 +153,7 @@ class AgentRunner:
         if index.get(name, {}).get("key") == key and result_files.result_paths(out, name)["stats_ep"].exists():
             return result_files.read_stats(out, name)[1]
         world = self.world(row.dataset, obs)
-        space = capped(action_space(row.evaluated_actions), self.profile.training.max_actions)
+        space = capped(action_space(row.evaluated_actions), action_cap(self.profile))
         policy, agent, tokens = None, row.agent, "words"
         if row.trained:
             spec, policy = load_trained_policy(out, world)
@@ -178,7 +178,7 @@ class AgentRunner:
         """Seconds of exact inference (render + encode + act, one episode at a time, one process) per episode id of the
         split's first n episodes; cached in evaluations.json under its key (timings are not rerun while it matches)."""
         from vlnrepro.agents.action_spaces import action_space, capped
-        from vlnrepro.training.trainer import evaluate_tasks, load_trained_policy, tokens_kind
+        from vlnrepro.training.trainer import action_cap, evaluate_tasks, load_trained_policy, tokens_kind
 
         out = self.run_dir(row)
         if row.trained:
@@ -190,7 +190,7 @@ class AgentRunner:
         if index.get(name, {}).get("key") == key:
             return {str(k): float(v) for k, v in index[name]["seconds_per_episode"].items()}
         world = self.world(row.dataset, "exact")
-        space = capped(action_space(row.evaluated_actions), self.profile.training.max_actions)
+        space = capped(action_space(row.evaluated_actions), action_cap(self.profile))
         policy, agent, tokens = None, row.agent, "words"
         if row.trained:
             spec, policy = load_trained_policy(out, world)

@@ -54,7 +54,7 @@ def train_command(args: argparse.Namespace) -> dict[str, Any]:
 
 def evaluate_benchmark(args: argparse.Namespace) -> dict[str, Path]:
     """Evaluate a trained run or a control agent on a benchmark split; writes the result files (EXPERIMENTS.md §5)."""
-    from vlnrepro.training.trainer import evaluate_tasks, load_trained_policy, tokens_kind
+    from vlnrepro.training.trainer import action_cap, evaluate_tasks, load_trained_policy, tokens_kind
 
     profile = load_profile(args.profile)
     policy, agent, dataset = None, args.agent, args.dataset
@@ -78,7 +78,7 @@ def evaluate_benchmark(args: argparse.Namespace) -> dict[str, Path]:
         train_actions, tokens = args.actions, "words"
         out = Path(args.out) if args.out else runs_root(args.profile) / result_files.run_id(dataset, agent, args.actions, args.seed)
     eval_actions = args.eval_actions or args.actions or train_actions
-    space = capped(action_space(eval_actions), profile.training.max_actions)
+    space = capped(action_space(eval_actions), action_cap(profile))
     predictor = world.predictor() if space.needs_predictor else None
     tasks = world.tasks(args.split, tokens, profile.training.max_episodes_eval)
     per_episode, _, predictions = evaluate_tasks(tasks, space, world, policy, predictor, profile.training.batch_size, dataset,

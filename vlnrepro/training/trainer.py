@@ -23,7 +23,7 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from vlnrepro.agents.action_spaces import action_space, capped
+from vlnrepro.agents.action_spaces import HIGH_LEVEL_MAX_DECISIONS, action_space, capped
 from vlnrepro.agents.networks import PolicyConfig, build_policy
 from vlnrepro.code_version import code_version
 from vlnrepro.config import Profile, load_profile
@@ -91,8 +91,15 @@ def run_spec(profile: Profile | str, dataset: str, agent: str, actions: str, var
     lr = t.lr_cma if agent == "cma" else t.lr_vlnbert
     return RunSpec(prof.name, dataset, agent, actions, variant, seed, t.epochs, t.batch_size, lr,
                    ratio=RATIOS.get((dataset, agent), 0.75), max_train_episodes=t.max_episodes_train,
-                   max_eval_episodes=t.max_episodes_eval, max_actions=t.max_actions, observations=t.observations, lattice_spacing=t.lattice_spacing,
+                   max_eval_episodes=t.max_episodes_eval, max_actions=action_cap(prof), observations=t.observations, lattice_spacing=t.lattice_spacing,
                    code=code_version(*TRAINER_CODE))
+
+
+def action_cap(profile: Profile) -> int:
+    """Step cap of long action spaces (low-level, short steps): none (0) when the profile allows the paper's 20
+    decisions; a profile allowing fewer (smoke: 10, for CI time) caps them at 8 steps per allowed decision."""
+    t = int(profile.training.max_steps)
+    return 0 if t >= HIGH_LEVEL_MAX_DECISIONS else 8 * t
 
 
 def policy_config(spec: RunSpec, world: World) -> PolicyConfig:
