@@ -17,6 +17,8 @@ def _add_reproduce(sub: argparse._SubParsersAction) -> None:
     rep.add_argument("--data-root", default="../shared/data")
     rep.add_argument("--seed", type=int, default=None)
     rep.add_argument("--force", action="store_true", help="rerun notebooks even if up to date")
+    rep.add_argument("--param", action="append", default=[], metavar="NAME=JSON",
+                     help="extra notebook parameter, e.g. --param 'rows=[\"4\", \"no-language:cma\"]' (repeatable)")
 
 
 def _add_evaluate(sub: argparse._SubParsersAction) -> None:
@@ -59,7 +61,18 @@ def _reproduce(args: argparse.Namespace) -> int:
     """Run the notebooks."""
     from vlnrepro.experiments.regenerate import report, reproduce
 
-    results = reproduce(args.profile, args.only, args.data_root, args.seed, force=args.force)
+    import json
+
+    params = {}
+    for item in args.param:
+        name, sep, value = item.partition("=")
+        if not sep or not name.isidentifier():
+            raise SystemExit(f"--param {item!r}: expected NAME=JSON")
+        try:
+            params[name] = json.loads(value)
+        except json.JSONDecodeError as exc:
+            raise SystemExit(f"--param {name}: {value!r} is not JSON ({exc})") from None
+    results = reproduce(args.profile, args.only, args.data_root, args.seed, force=args.force, params=params or None)
     print(report(results))
     return 1 if any(r.status == "failed" for r in results) else 0
 

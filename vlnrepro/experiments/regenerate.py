@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import hashlib
+import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
+from typing import Any, Mapping, Sequence
 
 from tqdm import tqdm
 from traitlets.config import Config
@@ -64,11 +65,14 @@ def library_hash() -> str:
     return h.hexdigest()[:20]
 
 
-def input_hash(notebook: Path, profile: str, data_root: str, seed: int, library: str) -> str:
-    """Hash of everything a notebook's outputs depend on: itself, profile, data root, seed, library."""
+def input_hash(notebook: Path, profile: str, data_root: str, seed: int, library: str,
+               params: Mapping[str, Any] | None = None) -> str:
+    """Hash of everything a notebook's outputs depend on: itself, profile, data root, seed, library, extra parameters."""
     h = hashlib.sha256()
     h.update(notebook.read_bytes())
     h.update(f"{profile}|{data_root}|{seed}|{Path(data_root).exists()}|{library}".encode())
+    if params:
+        h.update(json.dumps(dict(params), sort_keys=True).encode())
     return h.hexdigest()[:20]
 
 
@@ -86,8 +90,9 @@ def kernel_config() -> Config:
     return Config({"KernelManager": {"transport": "ipc"}})
 
 
-def run_notebook(notebook: Path, out_dir: Path, profile: str, data_root: str, seed: int, timeout_s: int) -> None:
-    """Execute one notebook with papermill into out_dir/notebooks/ (cwd = repo root)."""
+def run_notebook(notebook: Path, out_dir: Path, profile: str, data_root: str, seed: int, timeout_s: int,
+                 params: Mapping[str, Any] | None = None) -> None:
+    """Execute one notebook with papermill into out_dir/notebooks/ (cwd = repo root); params: extra parameters."""
     import papermill as pm
 
     executed = out_dir / "notebooks" / notebook.name
@@ -95,7 +100,7 @@ def run_notebook(notebook: Path, out_dir: Path, profile: str, data_root: str, se
     pm.execute_notebook(
         str(notebook),
         str(executed),
-        parameters={"profile": profile, "data_root": data_root, "output_dir": str(out_dir.relative_to(REPO_ROOT)) if out_dir.is_relative_to(REPO_ROOT) else str(out_dir), "seed": seed},
+        parameters={"profile": profile, "data_root": data_root, "output_dir": str(out_dir.relative_to(REPO_ROOT)) if out_dir.is_relative_to(REPO_ROOT) else str(out_dir), "seed": seed, **dict(params or {})},
         kernel_name=KERNEL,
         cwd=str(REPO_ROOT),
         execution_timeout=timeout_s,
@@ -112,8 +117,11 @@ def reproduce(
     seed: int | None = None,
     output_root: Path = REPO_ROOT / "results",
     force: bool = False,
+    params: Mapping[str, Any] | None = None,
 ) -> list[NotebookResult]:
-    """Run the notebooks of a profile; finished, unchanged notebooks are skipped; keeps going past failures."""
+    """Run the notebooks of a profile; finished, unchanged notebooks are skipped; keeps going past failures.
+
+    params: extra papermill parameters (e.g. {"rows": ["4"]} for the agent tables), given to every notebook run."""
     cfg = load_profile(profile)
     seed = cfg.seed if seed is None else seed
     out_dir = Path(output_root) / profile
@@ -126,14 +134,14 @@ def reproduce(
     bar = tqdm(books, desc=f"reproduce[{profile}]", unit="notebook")
     for nb in bar:
         bar.set_postfix_str(nb.stem)
-        key = input_hash(nb, profile, data_root, seed, library)
+        key = input_hash(nb, profile, data_root, seed, library, params)
         prev = status.get(nb.stem, {})
         if not force and prev.get("status") == "ok" and prev.get("input_hash") == key:
             results.append(NotebookResult(nb.stem, "skipped", 0.0))
             continue
         t0 = time.time()
         try:
-            run_notebook(nb, out_dir, profile, data_root, seed, cfg.notebook_timeout_s)
+            run_notebook(nb, out_dir, profile, data_root, seed, cfg.notebook_timeout_s, params)
             status_text, error = "ok", ""
         except Exception as exc:  # keep going past a failing notebook, report it at the end
             status_text, error = "failed", _failure_text(exc)
