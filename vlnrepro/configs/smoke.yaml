@@ -1,7 +1,7 @@
 name: smoke
 description: A handful of tiny houses, tens of episodes, 1 epoch, 32-64 px. Every notebook end to end in minutes (CI).
 seed: 0
-notebook_timeout_s: 600
+notebook_timeout_s: 1500  # the agent tables train ~10 tiny runs each
 scenes: {n_train: 3, n_val_unseen: 1, n_test: 1, min_rooms: 3, max_rooms: 4}
 env: {navmesh_cell: 0.05, rgb_res: 32, depth_res: 32}
 episodes: {r2r_train: 24, r2r_val_seen: 8, r2r_val_unseen: 8, r2r_test: 8, rxr_train: 8, rxr_val_unseen: 4}

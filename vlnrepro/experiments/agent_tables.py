@@ -228,6 +228,12 @@ def seconds_stats(times: Mapping[str, float]) -> dict[str, dict[str, float]]:
     return {k: {"seconds": float(v)} for k, v in times.items()}
 
 
+def auto_count(profile: Profile, value: int, per: int, minimum: int) -> int:
+    """value when > 0, else one val-unseen episode in `per` of the profile's (at least minimum): the default size of
+    the exact-observation subsets (timing, exact vs lattice) — smoke 1-2 episodes, full 20-50."""
+    return int(value) if value > 0 else max(minimum, int(profile.episodes.r2r_val_unseen) // per)
+
+
 def row_metrics(stats: Mapping[str, Mapping[str, Any]], columns: Sequence[str]) -> dict[str, float]:
     """Mean of each metric column over the episodes (points for rates, metres for lengths; NaN-safe)."""
     out = {}

@@ -15,11 +15,12 @@ import numpy as np
 import pandas as pd
 
 from vlnrepro.config import load_profile
-from vlnrepro.experiments.agent_tables import AgentRunner, Row, agent_table, better, row_metrics, seconds_stats, within
+from vlnrepro.experiments.agent_tables import AgentRunner, Row, agent_table, auto_count, better, row_metrics, seconds_stats, within
 from vlnrepro.experiments.claims import all_of
 from vlnrepro.experiments.results import Claim
 
 SPLITS = ("val_seen", "val_unseen")
+TIME_PER = 30  # time_episodes=0: one val-unseen episode in 30 is timed (smoke 1, full 20)
 COLUMNS = ("NE", "nDTW", "SR", "SPL")
 
 TABLE1_NOTEBOOK = "01_table1_high_level_actions"
@@ -129,8 +130,10 @@ def tableA1_claims(evals: Mapping[tuple[str, str], Mapping[str, Any]], seed: int
 
 def _run(profile: str, output_dir: str | Path, seed: int, rows: Sequence[Row], time_episodes: int, progress: bool) -> tuple[AgentRunner, Any, Any]:
     """Train + evaluate rows (and time them when asked)."""
-    runner = AgentRunner(load_profile(profile), output_dir, seed, progress)
-    evals, times = runner.regenerate(rows, SPLITS, "val_unseen" if time_episodes > 0 else "", time_episodes)
+    prof = load_profile(profile)
+    runner = AgentRunner(prof, output_dir, seed, progress)
+    n = auto_count(prof, time_episodes, TIME_PER, 1) if time_episodes >= 0 else 0
+    evals, times = runner.regenerate(rows, SPLITS, "val_unseen" if n > 0 else "", n)
     return runner, evals, times
 
 
@@ -141,15 +144,15 @@ def _flag_columns(table: pd.DataFrame, flags: Mapping[str, tuple[Any, Any]], nam
     return table
 
 
-def table1(profile: str, output_dir: str | Path, seed: int = 0, time_episodes: int = 10, progress: bool = True) -> AgentTableResult:
-    """Table 1: CMA with graph / graph-select / graph-teleport / low-level actions."""
+def table1(profile: str, output_dir: str | Path, seed: int = 0, time_episodes: int = 0, progress: bool = True) -> AgentTableResult:
+    """Table 1: CMA with graph / graph-select / graph-teleport / low-level actions (time_episodes 0: auto, < 0: no timing)."""
     runner, evals, times = _run(profile, output_dir, seed, TABLE1_ROWS, time_episodes, progress)
     table = _flag_columns(agent_table(TABLE1_ROWS, evals, SPLITS, COLUMNS, _time_table(times)), TABLE1_FLAGS, ("select", "teleport"))
     claims, missing = table1_claims({r.row: evals[(r.row, "val_unseen")] for r in TABLE1_ROWS}, times, seed)
     return AgentTableResult(table, claims, missing, evals, times, dict(runner.timings))
 
 
-def table2(profile: str, output_dir: str | Path, seed: int = 0, time_episodes: int = 10, progress: bool = True) -> AgentTableResult:
+def table2(profile: str, output_dir: str | Path, seed: int = 0, time_episodes: int = 0, progress: bool = True) -> AgentTableResult:
     """Table 2: CMA with low-level / fixed:D / fixed-select:D actions."""
     runner, evals, times = _run(profile, output_dir, seed, TABLE2_ROWS, time_episodes, progress)
     table = _flag_columns(agent_table(TABLE2_ROWS, evals, SPLITS, COLUMNS, _time_table(times)), TABLE2_FLAGS, ("select", "dist_m"))
@@ -159,7 +162,7 @@ def table2(profile: str, output_dir: str | Path, seed: int = 0, time_episodes: i
 
 def tableA1(profile: str, output_dir: str | Path, seed: int = 0, progress: bool = True) -> AgentTableResult:
     """Table A1: CMA and VLN-BERT trained and evaluated on the raw MP3D-like vs the constructed graph."""
-    runner, evals, _ = _run(profile, output_dir, seed, TABLEA1_ROWS, 0, progress)
+    runner, evals, _ = _run(profile, output_dir, seed, TABLEA1_ROWS, -1, progress)
     records = []
     for agent in ("CMA", "VLN-BERT"):
         for split in SPLITS:

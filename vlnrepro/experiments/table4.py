@@ -16,7 +16,7 @@ from typing import Any, Mapping, Sequence
 import pandas as pd
 
 from vlnrepro.config import load_profile
-from vlnrepro.experiments.agent_tables import AgentRunner, Row, above, agent_table, better, contrast, row_metrics
+from vlnrepro.experiments.agent_tables import AgentRunner, Row, above, agent_table, auto_count, better, contrast, row_metrics
 from vlnrepro.experiments.claims import all_of, bootstrap_claim
 from vlnrepro.experiments.results import Claim
 
@@ -135,9 +135,11 @@ def exact_vs_lattice(runner: AgentRunner, rows: Sequence[Row], split: str, episo
 
 
 def table4(profile: str, output_dir: str | Path, seed: int = 0, rows: Sequence[str] | None = None,
-           exact_episodes: int = 50, progress: bool = True) -> Table4Result:
-    """Train (once) and evaluate the chosen rows on val_seen + val_unseen; claims; exact-vs-lattice on trained rows."""
+           exact_episodes: int = 0, progress: bool = True) -> Table4Result:
+    """Train (once) and evaluate the chosen rows on val_seen + val_unseen; claims; exact-vs-lattice on trained rows
+    (exact_episodes val-unseen episodes; 0: one in 12 of the profile's, at least 2 — smoke 2, full 50; < 0: none)."""
     prof = load_profile(profile)
+    exact_episodes = auto_count(prof, exact_episodes, 12, 2) if exact_episodes >= 0 else 0
     runner = AgentRunner(prof, output_dir, seed, progress)
     chosen = select_rows(rows)
     evals, _ = runner.regenerate(chosen, SPLITS)
