@@ -66,7 +66,7 @@ class AgentTableResult:
         return out
 
 
-def _claims(specs: Sequence[tuple[str, str, Sequence[str], Callable[[], list[Claim]]]], have: set[str]) -> tuple[list[Claim], list[str]]:
+def claims_of_rows(specs: Sequence[tuple[str, str, Sequence[str], Callable[[], list[Claim]]]], have: set[str]) -> tuple[list[Claim], list[str]]:
     """all_of claims of the specs whose rows all have results; the others listed as not run."""
     claims, missing = [], []
     for cid, text, needed, parts in specs:
@@ -83,7 +83,7 @@ def _time_table(times: Mapping[str, Mapping[str, float]]) -> dict[str, dict[str,
             for r, t in times.items()}
 
 
-def table1_claims(evals: Mapping[str, Mapping[str, Any]], times: Mapping[str, Mapping[str, float]], seed: int = 0) -> tuple[list[Claim], list[str]]:
+def table1claims_of_rows(evals: Mapping[str, Mapping[str, Any]], times: Mapping[str, Mapping[str, float]], seed: int = 0) -> tuple[list[Claim], list[str]]:
     """T1.select, T1.close, T1.time on val_unseen (times: per-episode exact seconds)."""
     t = {r: seconds_stats(v) for r, v in times.items()}
     specs = [
@@ -92,27 +92,27 @@ def table1_claims(evals: Mapping[str, Mapping[str, Any]], times: Mapping[str, Ma
         ("T1.close", "knowing navigable directions gets close to the graph (|SR #2 - SR #1| within 5 points)", ["1", "2"],
          lambda: [within("SR #2 vs #1", evals, "1", "2", "SR", 5.0, seed)]),
     ]
-    claims, missing = _claims(specs, {k for k, v in evals.items() if v})
-    tc, tm = _claims([("T1.time", "teleportation is faster (Time #1 < #2, #3 < #4)", ["1", "2", "3", "4"],
+    claims, missing = claims_of_rows(specs, {k for k, v in evals.items() if v})
+    tc, tm = claims_of_rows([("T1.time", "teleportation is faster (Time #1 < #2, #3 < #4)", ["1", "2", "3", "4"],
                        lambda: [better(t, lo, w, "Time", seed) for w, lo in (("1", "2"), ("3", "4"))])], {k for k, v in t.items() if v})
     return claims + tc, missing + tm
 
 
-def table2_claims(evals: Mapping[str, Mapping[str, Any]], times: Mapping[str, Mapping[str, float]], seed: int = 0) -> tuple[list[Claim], list[str]]:
+def table2claims_of_rows(evals: Mapping[str, Mapping[str, Any]], times: Mapping[str, Mapping[str, float]], seed: int = 0) -> tuple[list[Claim], list[str]]:
     """T2.select and T2.time on val_unseen."""
     t = {r: seconds_stats(v) for r, v in times.items()}
     pairs = (("5", "1"), ("6", "2"), ("7", "3"), ("8", "4"))
     specs = [("T2.select", "view selection beats no selection at every distance (SR and SPL #5 > #1, #6 > #2, #7 > #3, #8 > #4)",
               [r for p in pairs for r in p], lambda: [better(evals, w, lo, m, seed) for w, lo in pairs for m in ("SR", "SPL")])]
-    claims, missing = _claims(specs, {k for k, v in evals.items() if v})
+    claims, missing = claims_of_rows(specs, {k for k, v in evals.items() if v})
     chain = (("1", "2"), ("2", "3"), ("3", "4"), ("5", "6"), ("6", "7"), ("7", "8"))
-    tc, tm = _claims([("T2.time", "longer forward steps are faster (Time decreases with D in both groups)",
+    tc, tm = claims_of_rows([("T2.time", "longer forward steps are faster (Time decreases with D in both groups)",
                        [str(i) for i in range(1, 9)], lambda: [better(t, slow, fast, "Time", seed) for slow, fast in chain])],
                      {k for k, v in t.items() if v})
     return claims + tc, missing + tm
 
 
-def tableA1_claims(evals: Mapping[tuple[str, str], Mapping[str, Any]], seed: int = 0) -> tuple[list[Claim], list[str]]:
+def tableA1claims_of_rows(evals: Mapping[tuple[str, str], Mapping[str, Any]], seed: int = 0) -> tuple[list[Claim], list[str]]:
     """A1.mp3d: SR on the raw MP3D-like graph > on the constructed graph, seen and unseen, both agents."""
     parts_needed = [f"{a}:{g}" for a in ("CMA", "VLN-BERT") for g in ("mp3d", "habitat")]
     have = {r for (r, s), v in evals.items() if v and s == "val_unseen"} & {r for (r, s), v in evals.items() if v and s == "val_seen"}
@@ -124,7 +124,7 @@ def tableA1_claims(evals: Mapping[tuple[str, str], Mapping[str, Any]], seed: int
             out += [better(per, f"{a}:mp3d", f"{a}:habitat", "SR", seed) for a in ("CMA", "VLN-BERT")]
         return out
 
-    return _claims([("A1.mp3d", "agents on the raw MP3D-like graph reach higher SR than on the constructed graph (seen and unseen)",
+    return claims_of_rows([("A1.mp3d", "agents on the raw MP3D-like graph reach higher SR than on the constructed graph (seen and unseen)",
                      parts_needed, parts)], have)
 
 
@@ -148,7 +148,7 @@ def table1(profile: str, output_dir: str | Path, seed: int = 0, time_episodes: i
     """Table 1: CMA with graph / graph-select / graph-teleport / low-level actions (time_episodes 0: auto, < 0: no timing)."""
     runner, evals, times = _run(profile, output_dir, seed, TABLE1_ROWS, time_episodes, progress)
     table = _flag_columns(agent_table(TABLE1_ROWS, evals, SPLITS, COLUMNS, _time_table(times)), TABLE1_FLAGS, ("select", "teleport"))
-    claims, missing = table1_claims({r.row: evals[(r.row, "val_unseen")] for r in TABLE1_ROWS}, times, seed)
+    claims, missing = table1claims_of_rows({r.row: evals[(r.row, "val_unseen")] for r in TABLE1_ROWS}, times, seed)
     return AgentTableResult(table, claims, missing, evals, times, dict(runner.timings))
 
 
@@ -156,7 +156,7 @@ def table2(profile: str, output_dir: str | Path, seed: int = 0, time_episodes: i
     """Table 2: CMA with low-level / fixed:D / fixed-select:D actions."""
     runner, evals, times = _run(profile, output_dir, seed, TABLE2_ROWS, time_episodes, progress)
     table = _flag_columns(agent_table(TABLE2_ROWS, evals, SPLITS, COLUMNS, _time_table(times)), TABLE2_FLAGS, ("select", "dist_m"))
-    claims, missing = table2_claims({r.row: evals[(r.row, "val_unseen")] for r in TABLE2_ROWS}, times, seed)
+    claims, missing = table2claims_of_rows({r.row: evals[(r.row, "val_unseen")] for r in TABLE2_ROWS}, times, seed)
     return AgentTableResult(table, claims, missing, evals, times, dict(runner.timings))
 
 
@@ -172,7 +172,7 @@ def tableA1(profile: str, output_dir: str | Path, seed: int = 0, progress: bool 
                 rec.update({f"{graph}_{c}": v for c, v in row_metrics(stats, TABLEA1_COLUMNS).items()})
                 rec[f"{graph}_episodes"] = len(stats)
             records.append(rec)
-    claims, missing = tableA1_claims(evals, seed)
+    claims, missing = tableA1claims_of_rows(evals, seed)
     return AgentTableResult(pd.DataFrame.from_records(records), claims, missing, evals, {}, dict(runner.timings))
 
 

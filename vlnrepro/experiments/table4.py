@@ -17,7 +17,7 @@ import pandas as pd
 
 from vlnrepro.config import load_profile
 from vlnrepro.experiments.agent_tables import AgentRunner, Row, above, agent_table, auto_count, better, contrast, row_metrics
-from vlnrepro.experiments.claims import all_of, bootstrap_claim
+from vlnrepro.experiments.claims import bootstrap_claim
 from vlnrepro.experiments.results import Claim
 
 NOTEBOOK = "04_table4_graph_vs_predictor"
@@ -108,13 +108,9 @@ def table4_claims(evals: Mapping[str, Mapping[str, Any]], seed: int = 0) -> tupl
     for space in ("graph", "predictor", "lowlevel"):
         specs.append((f"S.oracle.{space}", f"oracle SR >= 95% with {space} actions", [f"oracle:{space}"],
                       lambda s=space: [above(evals[f"oracle:{s}"], "SR", 95.0, seed)]))
-    claims, missing = [], []
-    for cid, text, needed, parts in specs:
-        if not set(needed) <= have:
-            missing.append(f"{cid} (needs rows {', '.join(n for n in needed if n not in have)})")
-            continue
-        claims.append(all_of(f"{cid}: {text}", parts(), id=cid))
-    return claims, missing
+    from vlnrepro.experiments.r2r_tables import claims_of_rows
+
+    return claims_of_rows(specs, have)
 
 
 def exact_vs_lattice(runner: AgentRunner, rows: Sequence[Row], split: str, episodes: int) -> pd.DataFrame:
