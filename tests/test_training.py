@@ -5,71 +5,17 @@ from __future__ import annotations
 from dataclasses import replace
 from pathlib import Path
 
-import networkx as nx
 import numpy as np
 import pytest
 import torch
 
 from vlnrepro import metrics
 from vlnrepro.agents.action_spaces import action_space
-from vlnrepro.agents.types import N_VIEWS, Observation
-from vlnrepro.data.episodes import Episode
-from vlnrepro.environment import R2R_AGENT, Env
 from vlnrepro.io_utils import DataError
-from vlnrepro.scenes import box_room
 from vlnrepro.training import engine, result_files, trainer
 from vlnrepro.training.engine import BatchConfig, run_batch
-from vlnrepro.training.world import EpisodeTask
 
-RGB, DEPTH, VOCAB = 6, 4, 12
-
-
-class TinyWorld:
-    """A 6 x 3 m room, a 4-node line graph, and features that encode the agent's position (stand-in for a profile)."""
-
-    def __init__(self):
-        self.scene = box_room(6.0, 3.0, scene_id="tiny")
-        self.envs: dict[int, Env] = {}
-        self.g = nx.Graph()
-        for i, x in enumerate((0.75, 2.0, 3.5, 5.0)):
-            self.g.add_node(str(i), position=np.array([x, 0.0, 1.5]))
-        for i in range(3):
-            self.g.add_edge(str(i), str(i + 1), weight=float(np.hypot(*(self.g.nodes[str(i)]["position"] - self.g.nodes[str(i + 1)]["position"])[[0, 2]])))
-        self.feature_dims = {"rgb": RGB, "depth": DEPTH}
-        self._navmesh = None
-
-    def env(self, scene_id: str, slot: int = 0) -> Env:
-        if slot not in self.envs:
-            self.envs[slot] = Env(self.scene, R2R_AGENT, navmesh=self._navmesh)
-            self._navmesh = self.envs[slot].navmesh
-        return self.envs[slot]
-
-    def graph(self, scene_id: str, kind):
-        return None if kind is None else self.g
-
-    def observe(self, scene_id: str, env: Env) -> Observation:
-        s = env.state
-        base = np.concatenate([s.position[[0, 2]], [np.cos(s.heading), np.sin(s.heading)]]).astype(np.float32)
-        rgb = np.tile(np.concatenate([base, [1.0, 0.0]]), (N_VIEWS, 1)).astype(np.float32) + np.arange(N_VIEWS)[:, None] * 0.01
-        return Observation(rgb, np.tile(base, (N_VIEWS, 1)), s.position, s.heading)
-
-    def tasks(self, split: str, tokens: str = "words", limit: int = 0) -> list[EpisodeTask]:
-        out = []
-        for i, (a, b) in enumerate([("0", "3"), ("3", "0"), ("1", "3"), ("2", "0")] * 2):
-            start, goal = self.g.nodes[a]["position"], self.g.nodes[b]["position"]
-            heading = 0.5 * np.pi if b > a else -0.5 * np.pi  # facing +x / -x: yaw left of -z
-            rot = np.array([0.0, np.sin(heading / 2), 0.0, np.cos(heading / 2)])
-            ep = Episode(i + 1, i + 1, "tiny", start, rot, "walk", np.zeros(5, np.int64), ((goal, 3.0),), None,
-                         np.stack([start, goal]))
-            toks = np.array([1 + (i % 3), 2, 3, 0, 0], np.int64)
-            out.append(EpisodeTask(ep, goal, np.stack([start, goal]), toks))
-        return out[: limit or None]
-
-    def episode_files(self):
-        return {}
-
-    def predictor(self):
-        raise AssertionError("not used")
+from tiny_world import DEPTH, RGB, VOCAB, TinyWorld
 
 
 @pytest.fixture(scope="module")

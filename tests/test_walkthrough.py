@@ -6,7 +6,6 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-import networkx as nx
 import numpy as np
 import pytest
 import torch
@@ -15,60 +14,19 @@ from vlnrepro.agents.action_spaces import action_space
 from vlnrepro.agents.candidates import view_candidates
 from vlnrepro.agents.execution import execute
 from vlnrepro.agents.networks import PolicyConfig, build_policy
-from vlnrepro.agents.types import N_VIEWS, Observation
-from vlnrepro.data.episodes import Episode
-from vlnrepro.environment import R2R_AGENT, Env
 from vlnrepro.experiments import walkthrough as wk
-from vlnrepro.scenes import box_room
 from vlnrepro.training.world import EpisodeTask
 
-RGB, DEPTH, VOCAB = 6, 4, 12
+import tiny_world
+from tiny_world import DEPTH, RGB, VOCAB
 
 
-class TinyWorld:
-    """A 6 x 3 m room with a 4-node line graph and features that encode the pose (as tests/test_training.py)."""
-
-    dataset = "r2r"
-
-    def __init__(self):
-        self.scene = box_room(6.0, 3.0, scene_id="tiny")
-        self.envs: dict[int, Env] = {}
-        self.g = nx.Graph()
-        for i, x in enumerate((0.75, 2.0, 3.5, 5.0)):
-            self.g.add_node(str(i), position=np.array([x, 0.0, 1.5]))
-        for i in range(3):
-            a, b = self.g.nodes[str(i)]["position"], self.g.nodes[str(i + 1)]["position"]
-            self.g.add_edge(str(i), str(i + 1), weight=abs(float(b[0] - a[0])))
-        self._navmesh = None
-
-    def env(self, scene_id: str, slot: int = 0) -> Env:
-        if slot not in self.envs:
-            self.envs[slot] = Env(self.scene, R2R_AGENT, navmesh=self._navmesh)
-            self._navmesh = self.envs[slot].navmesh
-        return self.envs[slot]
-
-    def graph(self, scene_id: str, kind):
-        return None if kind is None else self.g
-
-    def observe(self, scene_id: str, env: Env) -> Observation:
-        s = env.state
-        base = np.concatenate([s.position[[0, 2]], [np.cos(s.heading), np.sin(s.heading)]]).astype(np.float32)
-        rgb = np.tile(np.concatenate([base, [1.0, 0.0]]), (N_VIEWS, 1)).astype(np.float32) + np.arange(N_VIEWS)[:, None] * 0.01
-        return Observation(rgb, np.tile(base, (N_VIEWS, 1)), s.position, s.heading)
+class TinyWorld(tiny_world.TinyWorld):
+    """The tests' tiny room with three episodes that carry reference lengths and a midpoint on their paths."""
 
     def tasks(self, split: str = "val_unseen", tokens: str = "words", limit: int = 0) -> list[EpisodeTask]:
-        out = []
-        for i, (a, b) in enumerate([("0", "3"), ("3", "0"), ("1", "3")]):
-            start, goal = self.g.nodes[a]["position"], self.g.nodes[b]["position"]
-            heading = 0.5 * np.pi if b > a else -0.5 * np.pi
-            rot = np.array([0.0, np.sin(heading / 2), 0.0, np.cos(heading / 2)])
-            ep = Episode(i + 1, i + 1, "tiny", start, rot, "walk", np.zeros(5, np.int64), ((goal, 3.0),), float(abs(goal[0] - start[0])),
-                         np.stack([start, goal]))
-            out.append(EpisodeTask(ep, goal, np.stack([start, (start + goal) / 2, goal]), np.array([1 + i, 2, 3, 0, 0], np.int64)))
+        out = [self.task(i, a, b, reference=True, midpoint=True) for i, (a, b) in enumerate(tiny_world.PAIRS[:3])]
         return out[: limit or None]
-
-    def predictor(self):
-        raise AssertionError("not used")
 
 
 @pytest.fixture(scope="module")

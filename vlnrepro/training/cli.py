@@ -37,18 +37,23 @@ def add_train(sub: argparse._SubParsersAction) -> None:
 
 
 def train_command(args: argparse.Namespace) -> dict[str, Any]:
-    """Train one run into results/<profile>/runs/<run_id>/."""
+    """Train one run into results/<profile>/runs/<run_id>/ (under torchrun: one process of a data-parallel group)."""
     from dataclasses import replace
 
+    from vlnrepro.training import distributed
     from vlnrepro.training.trainer import run_spec, train
 
+    group = distributed.init_from_env()
     spec = run_spec(args.profile, args.dataset, args.agent, args.actions, args.variant, args.seed)
     if args.epochs is not None:
         spec = replace(spec, epochs=int(args.epochs))
     world = World(load_profile(args.profile), cache_dir(args.profile), 0, args.dataset, spec.observations)
     out = runs_root(args.profile) / spec.run_id
-    result = train(spec, out, world)
-    print(f"{spec.run_id}: {out} ({result.get('epochs_done')} epochs, best epoch {result.get('best_epoch')})")
+    result = train(spec, out, world, progress=group.writer)
+    if group.writer:
+        print(f"{spec.run_id}: {out} ({result.get('epochs_done')} epochs, best epoch {result.get('best_epoch')})"
+              + (f" on {group.size} processes" if group.size > 1 else ""))
+    distributed.close(group)
     return result
 
 

@@ -7,6 +7,8 @@ After every epoch: greedy evaluation on (a subset of) val_seen, `train_log.csv`,
 from it continues the same run bit for bit) and `best.pt` when val_seen SR (then SPL) improves. A finished run
 writes `result.json` and is never repeated. Run folders: `<results>/<profile>/runs/<run_id>/` (EXPERIMENTS.md §5);
 `spec.json` there includes the code version of this trainer, so a stale run under a changed trainer is refused.
+Under torchrun the batches are split by house over the processes (vlnrepro.training.distributed); one process
+trains exactly as before.
 """
 
 from __future__ import annotations
@@ -28,15 +30,15 @@ from vlnrepro.agents.networks import PolicyConfig, build_policy
 from vlnrepro.code_version import code_version
 from vlnrepro.config import Profile, load_profile
 from vlnrepro.io_utils import DataError, atomic_write_json, atomic_write_text, read_json
-from vlnrepro.training import result_files
-from vlnrepro.training.checkpoint import load_checkpoint, restore_numpy, save_checkpoint
+from vlnrepro.training import distributed, result_files
+from vlnrepro.training.checkpoint import load_checkpoint, numpy_state, restore_numpy, save_checkpoint
 from vlnrepro.training.engine import BatchConfig, run_batch
 from vlnrepro.training.world import World, check_dataset
 
 AGENTS = ("cma", "vlnbert")
 VARIANTS = ("", "no-language")
 RATIOS = {("r2r", "cma"): 0.75, ("r2r", "vlnbert"): 0.5, ("rxr", "cma"): 0.75, ("rxr", "vlnbert"): 0.75}
-TRAINER_CODE = ("vlnrepro.training.trainer", "vlnrepro.training.engine", "vlnrepro.agents.networks", "vlnrepro.agents.cma",
+TRAINER_CODE = ("vlnrepro.training.trainer", "vlnrepro.training.engine", "vlnrepro.training.distributed", "vlnrepro.agents.networks", "vlnrepro.agents.cma",
                 "vlnrepro.agents.vlnbert", "vlnrepro.agents.candidates", "vlnrepro.agents.execution", "vlnrepro.agents.oracles")
 
 
@@ -145,12 +147,18 @@ def train(spec: RunSpec, run_dir: str | Path, world: World | None = None, progre
           stop_after: int | None = None) -> dict[str, Any]:
     """Train (or resume, or return the finished) run into run_dir; returns result.json's content.
 
-    stop_after: stop once this many epochs are done in total (an interruption, for tests)."""
+    stop_after: stop once this many epochs are done in total (an interruption, for tests). Under an initialized
+    process group (torchrun) every process calls this; rank 0 writes the files."""
+    group = distributed.current()
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     spec_doc = asdict(spec)
     spec_hash = result_files.spec_digest(spec_doc)
-    _check_spec(run_dir, spec_doc, spec_hash)
+    if group.writer:
+        _check_spec(run_dir, spec_doc, spec_hash)
+    if group.size > 1:
+        distributed.gather(None, group)  # the others wait for rank 0's spec.json, then check it too
+        _check_spec(run_dir, spec_doc, spec_hash, write=False)
     if (run_dir / "result.json").exists():
         return read_json(run_dir / "result.json")
     world = world or World(load_profile(spec.profile), Path("results") / spec.profile / "cache", 0, spec.dataset, spec.observations)
@@ -158,7 +166,11 @@ def train(spec: RunSpec, run_dir: str | Path, world: World | None = None, progre
     space = capped(action_space(spec.actions), spec.max_actions)
     policy = build_run_policy(spec, world)
     opt = torch.optim.AdamW([p for p in policy.parameters() if p.requires_grad], lr=spec.lr, weight_decay=spec.weight_decay)
+    # the episode order comes from a generator every process of a group shares; schedule sampling and dropout
+    # from the process's own (a single process is rank 0): N processes walk the batches one process walks
     rng = np.random.default_rng([spec.seed, 7])
+    roll = np.random.default_rng([spec.seed, 7, 1 + group.rank])
+    torch.manual_seed(spec.seed * 1009 + 1 + group.rank)
     log: list[dict[str, Any]] = []
     epoch0, best = 0, None
     last = run_dir / "last.pt"
@@ -169,9 +181,12 @@ def train(spec: RunSpec, run_dir: str | Path, world: World | None = None, progre
         torch.set_rng_state(ckpt["torch_rng"])
         rng, log, epoch0 = restore_numpy(ckpt["numpy_rng"]), list(ckpt["log"]), int(ckpt["epoch"])
         best = ckpt.get("extra", {}).get("best")
+        roll = _restore_rank(last, ckpt, group)
     predictor = world.predictor() if space.needs_predictor else None
     tasks = world.tasks("train", tokens_kind(spec.agent), spec.max_train_episodes)
     val = world.tasks("val_seen", tokens_kind(spec.agent), spec.max_eval_episodes)
+    owners = distributed.house_owners([t.episode.scene_id for t in tasks + val], group.size)
+    val_mine = distributed.mine(val, owners, group)
     end = spec.epochs if stop_after is None else min(spec.epochs, stop_after)
     for epoch in range(epoch0, end):
         t0 = time.perf_counter()
@@ -179,35 +194,73 @@ def train(spec: RunSpec, run_dir: str | Path, world: World | None = None, progre
         order = rng.permutation(len(tasks))
         policy.train()
         losses = []
-        bar = tqdm(range(0, len(order), spec.batch_size), desc=f"{spec.run_id} epoch {epoch}", leave=False, disable=not progress)
+        bar = tqdm(range(0, len(order), spec.batch_size), desc=f"{spec.run_id} epoch {epoch}", leave=False,
+                   disable=not (progress and group.writer))
         for s in bar:
-            batch = [tasks[i] for i in order[s: s + spec.batch_size]]
-            loss, _ = run_batch(batch, space, world, BatchConfig("network", True, ratio, spec.dataset), rng, policy, predictor)
-            if loss is None:
+            batch = distributed.mine([tasks[i] for i in order[s: s + spec.batch_size]], owners, group)
+            loss, outcomes = run_batch(batch, space, world, BatchConfig("network", True, ratio, spec.dataset), roll, policy,
+                                       predictor) if batch else (None, [])
+            # the loss is a mean over this process's terms (one per live episode and decision); a group re-weights
+            # it by its share of the whole batch's terms and sums the gradients
+            n = sum(o.stats["decisions"] for o in outcomes) if loss is not None else 0
+            total = distributed.sum_scalar(n, group)
+            if total == 0:
                 continue
             opt.zero_grad(set_to_none=True)
-            loss.backward()
+            if loss is not None:
+                (loss if n == total else loss * (n / total)).backward()
+            distributed.all_reduce_gradients(policy.parameters(), group)
+            value = float(loss.detach()) if group.size == 1 else distributed.sum_scalar(float(loss.detach()) * n / total if loss is not None else 0.0, group)
             torch.nn.utils.clip_grad_norm_(policy.parameters(), spec.grad_clip)
             opt.step()
-            losses.append(float(loss.detach()))
+            losses.append(value)
             bar.set_postfix(loss=f"{np.mean(losses):.3f}")
-        stats = evaluate_tasks(val, space, world, policy, predictor, spec.batch_size, spec.dataset, progress=False)[1]
+        stats = _select_stats(val, val_mine, space, world, policy, predictor, spec, group)
         row = {"epoch": epoch, "loss": float(np.mean(losses)) if losses else math.nan, "oracle_ratio": ratio,
                "val_seen_sr": stats["success"], "val_seen_spl": stats["spl"], "seconds": round(time.perf_counter() - t0, 3)}
         log.append(row)
         score = (stats["success"] or 0.0, stats["spl"] or 0.0)
-        if best is None or score > tuple(best["score"]):
+        improved = best is None or score > tuple(best["score"])
+        if improved:
             best = {"epoch": epoch, "score": list(score)}
-            save_checkpoint(run_dir / "best.pt", spec_hash=spec_hash, epoch=epoch + 1, model=policy, optimizer=opt, rng=rng, log=log)
-        save_checkpoint(last, spec_hash=spec_hash, epoch=epoch + 1, model=policy, optimizer=opt, rng=rng, log=log,
-                        extra={"best": best})
-        atomic_write_text(run_dir / "train_log.csv", _log_csv(log))
+        # every process's own generators, to resume each of them
+        extra = {"best": best, "ranks": distributed.gather({"numpy": numpy_state(roll), "torch": torch.get_rng_state()}, group)}
+        if group.writer:
+            if improved:
+                save_checkpoint(run_dir / "best.pt", spec_hash=spec_hash, epoch=epoch + 1, model=policy, optimizer=opt, rng=rng, log=log)
+            save_checkpoint(last, spec_hash=spec_hash, epoch=epoch + 1, model=policy, optimizer=opt, rng=rng, log=log, extra=extra)
+            atomic_write_text(run_dir / "train_log.csv", _log_csv(log))
     if len(log) < spec.epochs:
         return {"complete": False, "epochs_done": len(log)}
     result = {"complete": True, "run_id": spec.run_id, "epochs_done": len(log), "best_epoch": best["epoch"] if best else None,
               "log": log, "spec_hash": spec_hash}
-    atomic_write_json(run_dir / "result.json", result)
+    if group.writer:
+        atomic_write_json(run_dir / "result.json", result)
     return result
+
+
+def _select_stats(val: list[Any], val_mine: list[Any], space: Any, world: World, policy: torch.nn.Module, predictor: Any,
+                  spec: RunSpec, group: distributed.Group) -> dict[str, Any]:
+    """Aggregate greedy val_seen stats for model selection (a group evaluates its houses each and pools them)."""
+    if group.size == 1:
+        return evaluate_tasks(val, space, world, policy, predictor, spec.batch_size, spec.dataset, progress=False)[1]
+    per_episode = evaluate_tasks(val_mine, space, world, policy, predictor, spec.batch_size, spec.dataset, progress=False)[0]
+    pooled: dict[Any, Any] = {}
+    for part in distributed.gather(per_episode, group):
+        pooled.update(part)
+    return result_files.aggregate_stats({t.episode.episode_id: pooled[t.episode.episode_id] for t in val})
+
+
+def _restore_rank(path: Path, ckpt: dict[str, Any], group: distributed.Group) -> np.random.Generator:
+    """This process's schedule-sampling generator (and its torch RNG) from a checkpoint written by as many
+    processes; DataError when the field is missing or another number of processes wrote it."""
+    ranks = ckpt.get("extra", {}).get("ranks")
+    if not isinstance(ranks, list):
+        raise DataError(path, "extra.ranks", "missing (a checkpoint of an older trainer): remove the run folder to retrain")
+    if len(ranks) != group.size:
+        raise DataError(path, "extra.ranks", f"written by {len(ranks)} training process(es): resume it with as many, not {group.size}")
+    torch.set_rng_state(ranks[group.rank]["torch"])
+    return restore_numpy(ranks[group.rank]["numpy"])
 
 
 def _check_world(spec: RunSpec, world: World) -> None:
@@ -220,10 +273,10 @@ def _check_world(spec: RunSpec, world: World) -> None:
                          f"but the world gives {world.observations} (spacing {spacing} m)")
 
 
-def _check_spec(run_dir: Path, spec_doc: dict[str, Any], spec_hash: str) -> None:
+def _check_spec(run_dir: Path, spec_doc: dict[str, Any], spec_hash: str, write: bool = True) -> None:
     """Write spec.json, or refuse a run folder that holds another spec (a changed code version included)."""
     path = run_dir / "spec.json"
-    if path.exists():
+    if path.exists() or not write:
         old = read_json(path)
         if result_files.spec_digest(old) != spec_hash:
             changed = sorted(k for k in set(old) | set(spec_doc) if old.get(k) != spec_doc.get(k))

@@ -58,6 +58,7 @@ class World:
         self._predictor: Any = None
         self._envs: dict[tuple[str, int], Env] = {}
         self._navmeshes: dict[str, Any] = {}
+        self._navmesh_cache: Any = None
         self._renderers: dict[str, Any] = {}
         self._graphs: dict[str, Mapping[str, Any]] | None = None
         self._encoder: Any = None
@@ -73,11 +74,14 @@ class World:
         return get_scene(benchmark_id_of(scene_id), self.cache_dir / "scenes", HouseConfig.from_profile(self.profile.scenes))
 
     def navmesh(self, scene_id: str) -> Any:
-        """The scene's NavMesh for the dataset's agent (one per scene, shared by its envs)."""
+        """The scene's NavMesh for the dataset's agent (one per scene, shared by its envs; built once per house
+        and agent on disk, in <cache>/navmeshes/, by vlnrepro.environment.navmesh_cache)."""
         if scene_id not in self._navmeshes:
-            from vlnrepro.environment.navmesh import NavMesh
+            from vlnrepro.environment.navmesh_cache import NavMeshCache
 
-            self._navmeshes[scene_id] = NavMesh(self.scene(scene_id), self.agent, self.profile.env.navmesh_cell)
+            if self._navmesh_cache is None:
+                self._navmesh_cache = NavMeshCache(self.cache_dir / "navmeshes")
+            self._navmeshes[scene_id] = self._navmesh_cache.get(self.scene(scene_id), self.agent, self.profile.env.navmesh_cell)
         return self._navmeshes[scene_id]
 
     def env(self, scene_id: str, slot: int = 0) -> Env:
