@@ -1,7 +1,8 @@
 """Rollouts of a batch of episodes side by side, for every agent: a network (trained or training), the oracle, random.
 
 One loop for all: at each decision every live episode observes (panorama features), builds its candidates (select
-spaces), asks its teacher (vlnrepro.agents.oracles.Oracle) for the oracle action, and the agent chooses:
+spaces), asks its teacher (vlnrepro.agents.oracles.Oracle) for the oracle action when the oracle agent or training
+needs it, and the agent chooses:
 - `oracle`: the teacher's action; `random`: uniform over candidates + STOP / the 4 low-level actions;
 - a network: logits from `Policy.act` on the padded batch; in training the cross-entropy to the teacher is
   accumulated over active episode-steps and the executed action is the teacher's with probability `ratio`
@@ -123,7 +124,8 @@ def run_batch(tasks: Sequence[EpisodeTask], space: ActionSpace, world: Any, cfg:
         obs = [observe(lv.task.episode.scene_id, lv.env) for lv in live]
         heatmaps = _heatmaps(space, obs, predictor)
         cands = [_candidates(space, o, lv, predictor, cfg, rng, hm) for o, lv, hm in zip(obs, live, heatmaps)]
-        teacher = [lv.oracle.act(c, lv.node) for lv, c in zip(live, cands)]
+        # the teacher acts for the oracle agent and for training; a greedy network or the random agent never reads it
+        teacher = [lv.oracle.act(c, lv.node) for lv, c in zip(live, cands)] if cfg.agent == "oracle" or cfg.training else []
         choices = teacher if cfg.agent == "oracle" else [random_action(space, c, rng) for c in cands] if cfg.agent == "random" else None
         if policy is not None:
             logits, state = _act(policy, ctx, state, lives, live, obs, cands)
