@@ -37,7 +37,7 @@ the oracle says STOP. Nothing here raises on inf.
 from __future__ import annotations
 
 import math
-from typing import Callable, Hashable
+from typing import Any, Callable, Hashable
 
 import networkx as nx
 import numpy as np
@@ -155,6 +155,22 @@ def distances_from(env: Env, p: np.ndarray, points: np.ndarray) -> np.ndarray:
     return np.array([field_distance(env, q, fld) for q in pts]) + gap
 
 
+class _RememberingFollower(ShortestPathFollower):
+    """The follower, remembering its path target for the last (position, field): a turn in place asks the same
+    question again and gets the same answer without another string pull."""
+
+    def __init__(self, *args: Any, **kwargs: Any):
+        super().__init__(*args, **kwargs)
+        self._last: tuple[bytes, DistanceField, np.ndarray] | None = None
+
+    def _target(self, p: np.ndarray, fld: DistanceField) -> np.ndarray:
+        """ShortestPathFollower._target, computed once per exact position and field."""
+        key = np.asarray(p, np.float64).tobytes()
+        if self._last is None or self._last[0] != key or self._last[1] is not fld:
+            self._last = (key, fld, super()._target(p, fld))
+        return self._last[2]
+
+
 class Oracle:
     """The teacher of one action space for one episode (module doc); `act` gives the teacher's choice."""
 
@@ -173,6 +189,7 @@ class Oracle:
             self.goal_node = nearest_node(graph, self.goal, env.navmesh)
         self._dijkstra: dict[Hashable, float] | None = None
         self._commit: float | None = None
+        self._walker: _RememberingFollower | None = None
         self._target: Hashable | None = None  # graph-select: the node being walked to
         self._best_gap, self._stalls = math.inf, 0  # graph-select: closest approach to the target, decisions since
         self._ref = None if reference_path is None else resample_path(reference_path)
@@ -309,7 +326,9 @@ class Oracle:
         if fld is None:
             return STOP
         radius = max(FOLLOWER_GOAL_RADIUS, (self.space.forward_distance or FORWARD_STEP) / 2)
-        follower = ShortestPathFollower(self.env.motion, self.env.geo, FollowerConfig(goal_radius=radius))
+        if self._walker is None:
+            self._walker = _RememberingFollower(self.env.motion, self.env.geo, FollowerConfig(goal_radius=radius))
+        follower = self._walker
         s = self.env.state
         committed = self._commit is not None
         action, self._commit = follower.next_action(on_island(self.env, s.position, fld), s.heading, fld, self._commit)
