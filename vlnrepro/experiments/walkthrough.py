@@ -476,8 +476,9 @@ def plot_heatmap_polar(ax: Any, d: Decision) -> None:
 
 
 def plot_house(ax: Any, world: Any, task: EpisodeTask, records: Sequence[EpisodeRecord] = (), graph: bool = False,
-               legend: bool = True) -> None:
-    """Top-down house map: navigable overlay, reference path, start, goal (3 m circle) and the agents' trajectories."""
+               legend: bool = True, style_offset: int = 0) -> None:
+    """Top-down house map: navigable overlay, reference path, start, goal (3 m circle) and the agents' trajectories
+    (record i drawn in `agent_style(style_offset + i)`, so one agent keeps its colour across panels)."""
     from vlnrepro.graphs.plot import draw_graph
     from vlnrepro.scenes.plot import draw_topdown
 
@@ -493,7 +494,7 @@ def plot_house(ax: Any, world: Any, task: EpisodeTask, records: Sequence[Episode
     ax.plot(ref[:, 0], ref[:, 2], "-", color="green", lw=4, alpha=0.5, zorder=7, label="reference path")
     for i, r in enumerate(records):
         p = r.positions
-        ax.plot(p[:, 0], p[:, 2], ".-", ms=3, lw=1.5, zorder=8, label=r.label, **agent_style(i, r))
+        ax.plot(p[:, 0], p[:, 2], marker=".", ms=3, lw=1.5, zorder=8, label=r.label, **agent_style(style_offset + i, r))
     start, goal = task.episode.start_position, task.goal
     ax.scatter([start[0]], [start[2]], s=90, c="black", marker="o", zorder=9, label="start")
     ax.scatter([goal[0]], [goal[2]], s=200, c="gold", edgecolors="black", marker="*", zorder=9, label="goal")
