@@ -21,9 +21,10 @@ STATUS_FILE = "status.json"
 CACHE_REPORT_FILE = "cache_report.json"  # per notebook of the latest regeneration: every cache entry reused or built
 KERNEL = "vlnrepro"
 SUMMARY_PREFIX = "99_"
-# notebooks that read what later-named ones build (the agent walkthrough reads notebook 03's predictor and the
-# agent tables' trained runs): they run after every other notebook but the summary
-LATE = ("00_agent_walkthrough",)
+# notebooks that read what other notebooks build (the agent walkthrough reads notebook 03's predictor and the
+# agent tables' trained runs; F_trajectories_and_waypoints replays Table 4's runs and reads its cached evaluations):
+# they run after every other notebook but the summary, so they reuse those runs instead of training them first
+LATE = ("00_agent_walkthrough", "F_trajectories_and_waypoints")
 
 
 @dataclass(frozen=True)

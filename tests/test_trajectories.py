@@ -1,0 +1,128 @@
+"""Notebook F_trajectories_and_waypoints' logic (vlnrepro.experiments.trajectories): the success / failure choice
+rule on per-episode stats, and on the tiny stand-in world that the replays equal the engine's evaluation and the
+table and figures hold a line / panel per (episode, agent)."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from vlnrepro.agents.action_spaces import action_space, capped
+from vlnrepro.environment import R2R_AGENT, Env
+from vlnrepro.experiments import trajectories as tr
+from vlnrepro.training.trainer import evaluate_tasks
+
+from test_walkthrough import TinyWorld, tiny_policy
+
+
+def stats(success: float, spl: float = 0.0, ne: float = 5.0, ndtw: float = 0.5) -> dict[str, float]:
+    return {"success": success, "spl": spl, "distance_to_goal": ne, "ndtw": ndtw}
+
+
+def evals(pred: dict[str, dict], graph: dict[str, dict] | None = None) -> dict[str, dict[str, dict]]:
+    ids = list(pred)
+    return {"1": graph or {e: stats(0.0) for e in ids}, "4": pred, "5": {e: stats(0.0) for e in ids}}
+
+
+def test_success_is_the_best_spl_and_failure_prefers_what_the_graph_agent_solved() -> None:
+    pred = {"1": stats(1.0, 0.4), "2": stats(1.0, 0.9), "3": stats(0.0, ne=9.0), "4": stats(0.0, ne=4.0), "5": stats(0.0, ne=4.0)}
+    graph = {e: stats(1.0 if e in ("4", "5") else 0.0) for e in pred}
+    s, f = tr.choose_episodes(evals(pred, graph))
+    assert (s.case, s.episode_id, s.exact) == ("success", "2", True)
+    assert (f.case, f.episode_id, f.exact) == ("failure", "4", True)  # graph solved 4 and 5: same NE, lowest id
+    s, f = tr.choose_episodes(evals(pred))  # the graph agent solved none: the largest NE
+    assert f.episode_id == "3"
+
+
+def test_failure_comes_from_another_reference_path_and_only_shared_episodes_count() -> None:
+    pred = {"10": stats(1.0, 0.9), "11": stats(0.0, ne=9.0), "12": stats(0.0, ne=3.5)}
+    s, f = tr.choose_episodes(evals(pred), paths={"10": "a", "11": "a", "12": "b"})
+    assert (s.episode_id, f.episode_id) == ("10", "12")
+    e = evals(pred)
+    del e["5"]["12"]  # 12 not evaluated by every agent
+    s, f = tr.choose_episodes(e, paths={"10": "a", "11": "a", "12": "b"})
+    assert f.episode_id == "11"  # no failure on another path left: the same path is used
+
+
+def test_stand_ins_when_one_outcome_is_missing() -> None:
+    none_won = {"1": stats(0.0, ne=6.0), "2": stats(0.0, ne=2.5, ndtw=0.2), "3": stats(0.0, ne=2.5, ndtw=0.3)}
+    s, f = tr.choose_episodes(evals(none_won))
+    assert (s.episode_id, s.exact, f.episode_id, f.exact) == ("3", False, "1", True)
+    assert "stand-in" in s.title and f.title == "failure"
+    all_won = {"1": stats(1.0, 0.9), "2": stats(1.0, 0.3), "3": stats(1.0, 0.5)}
+    s, f = tr.choose_episodes(evals(all_won))
+    assert (s.episode_id, s.exact, f.episode_id, f.exact) == ("1", True, "2", False)
+    with pytest.raises(ValueError):
+        tr.choose_episodes({"4": {"1": stats(1.0)}, "1": {"2": stats(1.0)}})
+
+
+class MapWorld(TinyWorld):
+    """The tiny room with what the house maps read: scene(id), navmesh(id), the profile's depth range."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.room = self.__dict__.pop("scene")
+        self.profile = SimpleNamespace(env=SimpleNamespace(max_depth=10.0))
+
+    def env(self, scene_id: str, slot: int = 0) -> Env:
+        key = (scene_id, slot)
+        if key not in self.envs:
+            self.envs[key] = Env(self.room, R2R_AGENT, navmesh=self._navmesh)
+            self._navmesh = self.envs[key].navmesh
+        return self.envs[key]
+
+    def scene(self, scene_id: str):
+        return self.room
+
+    def navmesh(self, scene_id: str):
+        return self.env(scene_id).navmesh
+
+
+@pytest.fixture(scope="module")
+def cases():
+    world = MapWorld()
+    agents = {"1": (action_space("graph"), tiny_policy("select")),
+              "4": (action_space("fixed-select:1"), tiny_policy("select")),  # waypoints around the agent, no predictor
+              "5": (capped(action_space("lowlevel"), 24), tiny_policy("lowlevel"))}
+    tasks = world.tasks()
+    cached = {row: {str(k): v for k, v in evaluate_tasks(tasks, space, world, policy, None, 2, "r2r", progress=False)[0].items()}
+              for row, (space, policy) in agents.items()}
+    picks = tr.choose_episodes(cached)
+    return world, tr.record_cases(world, picks, agents, tasks, evals=cached)
+
+
+def test_replays_equal_the_cached_evaluation_and_fill_the_table(cases) -> None:
+    world, cs = cases
+    assert [c.pick.case for c in cs] == ["success", "failure"] and cs[0].pick.episode_id != cs[1].pick.episode_id
+    table = tr.episode_table(cs)
+    assert len(table) == 6 and list(table["row"]) == ["1", "4", "5"] * 2
+    assert {"episode", "house", "agent", "SR", "SPL", "nDTW", "NE", "decisions"} <= set(table.columns)
+    assert table["table4"].all()  # the replay is the engine's rollout of the episode
+    assert (table.loc[table["row"] == "4", "waypoints"] > 0).all() and (table.loc[table["row"] != "4", "waypoints"] == 0).all()
+    assert list(table["decisions"]) == [len(r.decisions) for c in cs for r in c.records.values()]
+
+
+def test_figures_have_a_panel_per_episode_and_agent(cases) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    world, cs = cases
+    fig = tr.trajectories_figure(world, cs)
+    assert len(fig.axes) == 6
+    ax = np.array(fig.axes).reshape(2, 3)
+    for i, c in enumerate(cs):
+        for j, r in enumerate(c.records.values()):
+            assert r.label in ax[i, j].get_title()
+            assert any(line.get_label() == r.label for line in ax[i, j].get_lines())
+    assert len(ax[0, 1].collections) > len(ax[0, 2].collections)  # the waypoint agent's markers
+    rec = cs[0].records["4"]
+    t = tr.panorama_decision(rec)
+    assert 0 <= t < len(rec.decisions)
+    render = lambda w, sid, p, h, res: {"rgb": np.zeros((12, 8, 8, 3), np.uint8), "depth": np.ones((12, 8, 8), np.float32)}
+    pano = tr.panorama_figure(world, rec, render=render)
+    assert len(pano.axes) == 4  # RGB strip, depth strip, (empty) heatmap, waypoints on the map
+    plt.close("all")

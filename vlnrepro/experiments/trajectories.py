@@ -1,0 +1,336 @@
+"""Notebook F_trajectories_and_waypoints (paper App. D, Figs. traj_vis_0 / traj_vis_1) on the benchmark.
+
+One SUCCESS and one FAILURE val_unseen episode of the CMA agent trained with augmented predicted waypoints
+(Table 4 row 4), each followed by the three CMA agents of Table 4 on the same episode: graph (row 1), predicted
+waypoints (row 4) and low-level actions (row 5). The agents are the trained runs Table 4 uses (AgentRunner: a
+run folder is the cache, nothing is retrained while it matches the code; the per-episode stats come from its
+cached val_unseen evaluation). Each chosen episode is replayed with `walkthrough.record_episode`, which keeps
+every decision (the predictor's waypoints, open or blocked, and the choice); the replay is the engine's rollout,
+so its stats equal Table 4's evaluation of the episode (`table4` column of the episode table).
+
+Figures: a grid with a row per episode and a column per agent (top-down house map, reference path, trajectory,
+for waypoint agents the predicted waypoints of every decision), and the panorama of one decision of the predictor
+agent with its waypoints (RGB-D strips, the heatmap with its NMS peaks, the waypoints on the map).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+import pandas as pd
+
+from vlnrepro.agents.types import SELECT
+from vlnrepro.experiments import walkthrough as wk
+from vlnrepro.experiments.agent_tables import AgentRunner, Row, row_metrics
+from vlnrepro.experiments.table4 import PAPER_ROWS
+
+NOTEBOOK = "F_trajectories_and_waypoints"
+SPLIT = "val_unseen"
+PREDICTOR_ROW, GRAPH_ROW, LOWLEVEL_ROW = "4", "1", "5"
+AGENT_ROWS = (GRAPH_ROW, PREDICTOR_ROW, LOWLEVEL_ROW)  # the figure's columns, left to right
+AGENT_LABELS = {GRAPH_ROW: "CMA graph (#1)", PREDICTOR_ROW: "CMA predicted waypoints (#4)", LOWLEVEL_ROW: "CMA low-level (#5)"}
+SUCCESS, FAILURE = "success", "failure"
+TABLE_METRICS = ("SR", "SPL", "nDTW", "NE", "TL")
+STAT_KEYS = ("success", "spl", "ndtw", "distance_to_goal", "path_length", "oracle_success", "collisions")
+
+
+def agent_rows() -> tuple[Row, ...]:
+    """Table 4's CMA rows 1 (graph), 4 (predictor-aug) and 5 (low-level), in the figure's column order."""
+    rows = {r.row: r for r in PAPER_ROWS}
+    return tuple(rows[i] for i in AGENT_ROWS)
+
+
+# ------------------------------------------------------------------------------------------------ choice
+@dataclass(frozen=True)
+class Pick:
+    """A chosen episode: which case it shows, and whether the predictor agent really has that outcome on it."""
+
+    case: str  # SUCCESS | FAILURE
+    episode_id: str
+    exact: bool  # False: a stand-in (no episode of that outcome on the split)
+    rule: str  # why this episode
+
+    @property
+    def title(self) -> str:
+        """'success' / 'failure', or 'success (stand-in: ...)' when no episode has that outcome."""
+        return self.case if self.exact else f"{self.case} (stand-in: {self.rule})"
+
+
+def _order(eid: str) -> tuple[int, Any]:
+    """Episode ids in numeric order when they are numbers (then as text)."""
+    return (0, int(eid)) if str(eid).isdigit() else (1, str(eid))
+
+
+def _value(stats: Mapping[str, Any], key: str, default: float = 0.0) -> float:
+    """A per-episode stat as a float (missing / None / NaN -> default)."""
+    v = stats.get(key)
+    v = default if v is None else float(v)
+    return default if math.isnan(v) else v
+
+
+def choose_episodes(evals: Mapping[str, Mapping[str, Mapping[str, Any]]], paths: Mapping[str, Any] | None = None,
+                    predictor: str = PREDICTOR_ROW, graph: str = GRAPH_ROW) -> tuple[Pick, Pick]:
+    """(success, failure) episodes of the predictor agent among those every row of `evals` evaluated (row id ->
+    {episode id: per-episode stats}); deterministic, from the cached stats only:
+
+    - success: the predictor agent's success with the highest SPL, then highest nDTW, then lowest episode id.
+      None on the split: a stand-in, the failure that ended closest to the goal (lowest NE, then highest nDTW, id).
+    - failure: among the predictor agent's failures (on another reference path than the success when `paths`,
+      episode id -> path id, leaves one): first those the graph agent succeeded on (the gap Table 4 measures),
+      then the largest NE (the clearest failure), then the lowest id. None on the split: a stand-in, the other
+      episode with the lowest SPL (then lowest nDTW, id).
+    """
+    shared = set.intersection(*(set(map(str, v)) for v in evals.values())) if evals else set()
+    if not shared:
+        raise ValueError("no episode is evaluated for every agent: nothing to choose from")
+    ids = sorted(shared, key=_order)
+    pred = {e: evals[predictor][e] for e in ids}
+    won = {e: bool(_value(pred[e], "success")) for e in ids}
+    winners = [e for e in ids if won[e]]
+    if winners:
+        s = min(winners, key=lambda e: (-_value(pred[e], "spl"), -_value(pred[e], "ndtw"), _order(e)))
+        success = Pick(SUCCESS, s, True, "highest SPL among the predictor agent's successes")
+    else:
+        s = min(ids, key=lambda e: (_value(pred[e], "distance_to_goal", math.inf), -_value(pred[e], "ndtw"), _order(e)))
+        success = Pick(SUCCESS, s, False, "no success on the split, the failure that ended closest to the goal")
+    rest = [e for e in ids if e != s]
+    if paths is not None:
+        other_path = [e for e in rest if paths.get(e) is None or paths.get(e) != paths.get(s)]
+        if any(not won[e] for e in other_path):
+            rest = other_path
+    losers = [e for e in rest if not won[e]]
+    if losers:
+        graph_won = evals.get(graph, {})
+        f = min(losers, key=lambda e: (-_value(graph_won.get(e, {}), "success"), -_value(pred[e], "distance_to_goal", math.inf),
+                                       _order(e)))
+        return success, Pick(FAILURE, f, True, "a predictor failure the graph agent solved, else the largest NE")
+    if not rest:
+        raise ValueError("a single shared episode: no second one to show")
+    f = min(rest, key=lambda e: (_value(pred[e], "spl"), _value(pred[e], "ndtw"), _order(e)))
+    return success, Pick(FAILURE, f, False, "no failure on the split, the success with the lowest SPL")
+
+
+# ------------------------------------------------------------------------------------------------ recording
+@dataclass
+class Case:
+    """One chosen episode followed by each agent (row id -> EpisodeRecord, the figure's column order)."""
+
+    pick: Pick
+    task: Any  # EpisodeTask
+    records: dict[str, wk.EpisodeRecord]
+    table4: dict[str, Mapping[str, Any]] = field(default_factory=dict)  # row id -> the cached per-episode stats
+
+
+@dataclass
+class TrajectoriesResult:
+    """Everything the notebook shows."""
+
+    cases: list[Case]
+    table: pd.DataFrame
+    world: Any
+    timings: dict[str, float] = field(default_factory=dict)
+
+    def figures(self) -> dict[str, Any]:
+        """figures.json entries: the chosen episodes, whether they are stand-ins, and each agent's SR / SPL / NE."""
+        out: dict[str, Any] = {}
+        for c in self.cases:
+            out[f"{c.pick.case}_episode"] = c.pick.episode_id
+            out[f"{c.pick.case}_scene"] = c.task.episode.scene_id
+            out[f"{c.pick.case}_exact"] = c.pick.exact
+            for row, r in c.records.items():
+                m = episode_metrics(r)
+                out.update({f"{c.pick.case}_{k}_{row}": m[k] for k in ("SR", "SPL", "NE")})
+                out[f"{c.pick.case}_decisions_{row}"] = int(r.stats["decisions"])
+        out["replays_equal_table4"] = bool(self.table["table4"].all()) if len(self.table) else False
+        return out
+
+
+def episode_metrics(record: wk.EpisodeRecord) -> dict[str, float]:
+    """The record's SR / SPL / nDTW (points) and NE / TL (metres), as Table 4 reports them."""
+    return row_metrics({"e": record.stats}, TABLE_METRICS)
+
+
+def same_stats(record: Mapping[str, Any], cached: Mapping[str, Any]) -> bool:
+    """Whether a replay's per-episode stats equal the cached evaluation's (the keys both hold)."""
+    keys = [k for k in STAT_KEYS if k in record and k in cached]
+    return bool(keys) and all(wk._same(record[k], cached[k]) for k in keys)
+
+
+def record_cases(world: Any, picks: Sequence[Pick], agents: Mapping[str, tuple[Any, Any]], tasks: Sequence[Any],
+                 predictor: Any = None, evals: Mapping[str, Mapping[str, Mapping[str, Any]]] | None = None,
+                 seed: int = 0) -> list[Case]:
+    """Replay each picked episode with each agent (row id -> (action space, policy)) via walkthrough.record_episode."""
+    by_id = {str(t.episode.episode_id): t for t in tasks}
+    cases = []
+    for p in picks:
+        task = by_id[p.episode_id]
+        records = {}
+        for row, (space, policy) in agents.items():
+            needs = getattr(space, "needs_predictor", False)
+            records[row] = wk.record_episode(world, task, space, policy, predictor if needs else None,
+                                             label=AGENT_LABELS.get(row, row), seed=seed)
+        cached = {row: dict((evals or {}).get(row, {}).get(p.episode_id, {})) for row in agents}
+        cases.append(Case(p, task, records, cached))
+    return cases
+
+
+def episode_table(cases: Sequence[Case]) -> pd.DataFrame:
+    """One line per recorded (episode, agent): case, episode, house, row, agent, actions, the metrics, decisions,
+    waypoints seen, and whether the replay's stats equal Table 4's cached evaluation of the episode."""
+    lines = []
+    for c in cases:
+        for row, r in c.records.items():
+            m = episode_metrics(r)
+            cached = c.table4.get(row) or {}
+            lines.append({"case": c.pick.case, "exact": c.pick.exact, "episode": c.pick.episode_id,
+                          "house": c.task.episode.scene_id, "row": row, "agent": r.label, "actions": r.space.name,
+                          **m, "decisions": int(r.stats["decisions"]), "waypoints": n_waypoints(r),
+                          "stopped": bool(r.trajectory[-1]["stop"]),
+                          "table4": same_stats(r.stats, cached) if cached else False})
+    return pd.DataFrame.from_records(lines)
+
+
+def trajectories(profile: str, output_dir: str | Path, seed: int = 0, progress: bool = False,
+                 runner: AgentRunner | None = None) -> TrajectoriesResult:
+    """Evaluate (cached) Table 4's CMA rows 1 / 4 / 5 on val_unseen, choose the episodes, replay them with each agent."""
+    from vlnrepro.agents.action_spaces import action_space, capped
+    from vlnrepro.config import load_profile
+    from vlnrepro.training.trainer import action_cap, load_trained_policy
+
+    t0 = time.perf_counter()
+    prof = load_profile(profile)
+    runner = runner or AgentRunner(prof, output_dir, seed, progress)
+    rows = agent_rows()
+    evals = {r.row: runner.evaluate(r, SPLIT) for r in rows}  # trains / evaluates only what Table 4 has not cached
+    t1 = time.perf_counter()
+    world = runner.world("r2r")
+    tasks = world.tasks(SPLIT, "words")
+    paths = {str(t.episode.episode_id): t.episode.trajectory_id for t in tasks}
+    picks = choose_episodes(evals, paths)
+    agents = {}
+    for r in rows:
+        space = capped(action_space(r.evaluated_actions), action_cap(prof))
+        agents[r.row] = (space, load_trained_policy(runner.run_dir(r), world)[1])
+    needs = any(s.needs_predictor for s, _ in agents.values())
+    cases = record_cases(world, picks, agents, tasks, world.predictor() if needs else None, evals, seed)
+    t2 = time.perf_counter()
+    return TrajectoriesResult(cases, episode_table(cases), world,
+                              {"evaluations (cached)": t1 - t0, "replays": t2 - t1, **dict(runner.timings)})
+
+
+# ------------------------------------------------------------------------------------------------ figures
+def shows_waypoints(record: wk.EpisodeRecord) -> bool:
+    """Whether the record's candidates are waypoints around the agent (select spaces without a graph)."""
+    return record.space.kind == SELECT and not record.space.needs_graph
+
+
+def n_waypoints(record: wk.EpisodeRecord) -> int:
+    """Waypoint candidates the agent was offered over the episode (0 for graph and low-level agents)."""
+    return int(sum(len(d.ends) for d in record.decisions)) if shows_waypoints(record) else 0
+
+
+def plot_waypoints(ax: Any, record: wk.EpisodeRecord, color: str = "black") -> None:
+    """Every decision's predicted waypoints: open (green circle), blocked (red cross), the chosen one filled;
+    the decision's pose numbered by its step."""
+    for d in record.decisions:
+        ends, ok = np.asarray(d.ends).reshape(-1, 3), np.asarray(d.open, bool)
+        for e in ends:
+            ax.plot([d.position[0], e[0]], [d.position[2], e[2]], "-", color="gray", lw=0.4, alpha=0.5, zorder=8)
+        if ok.any():
+            ax.scatter(ends[ok, 0], ends[ok, 2], s=22, facecolors="none", edgecolors="lime", linewidths=1.0, zorder=9)
+        if (~ok).any():
+            ax.scatter(ends[~ok, 0], ends[~ok, 2], s=22, marker="x", c="red", linewidths=1.0, zorder=9)
+        if not d.is_stop and 0 <= d.choice < len(ends):
+            ax.scatter([ends[d.choice, 0]], [ends[d.choice, 2]], s=40, c="lime" if ok[d.choice] else "red",
+                       edgecolors="black", linewidths=0.8, zorder=10)
+        ax.annotate(str(d.t), (d.position[0], d.position[2]), xytext=(2, 2), textcoords="offset points", fontsize=6,
+                    color=color, zorder=11)
+
+
+def _legend_handles() -> list[Any]:
+    """Legend entries of the waypoint markers."""
+    from matplotlib.lines import Line2D
+
+    return [Line2D([], [], ls="none", marker="o", mfc="none", mec="lime", label="waypoint (open)"),
+            Line2D([], [], ls="none", marker="x", color="red", label="waypoint (blocked)"),
+            Line2D([], [], ls="none", marker="o", mfc="lime", mec="black", label="chosen waypoint")]
+
+
+def panel_title(record: wk.EpisodeRecord) -> str:
+    """'<agent>' over 'SR .. SPL .. nDTW .. NE .. m, N decisions'."""
+    m = episode_metrics(record)
+    return (f"{record.label}\nSR {m['SR']:.0f}  SPL {m['SPL']:.0f}  nDTW {m['nDTW']:.0f}  NE {m['NE']:.2f} m, "
+            f"{record.stats['decisions']} decisions")
+
+
+def trajectories_figure(world: Any, cases: Sequence[Case], panel: float = 4.6) -> Any:
+    """A row per case and a column per agent: the house from above (walkthrough.plot_house: reference path, start,
+    goal with its 3 m circle, the agent's trajectory; the graph for graph agents) and, for waypoint agents, the
+    predicted waypoints of every decision (numbered by step)."""
+    import matplotlib.pyplot as plt
+
+    n_cols = max((len(c.records) for c in cases), default=1)
+    fig, axes = plt.subplots(len(cases), n_cols, figsize=(panel * n_cols, panel * len(cases) + 0.6), squeeze=False)
+    for i, c in enumerate(cases):
+        for j, (row, r) in enumerate(c.records.items()):
+            ax = axes[i][j]
+            wk.plot_house(ax, world, c.task, [r], graph=bool(r.space.needs_graph), legend=False, style_offset=j)
+            if shows_waypoints(r):
+                plot_waypoints(ax, r)
+            ax.set_title(panel_title(r), fontsize=8)
+            ax.tick_params(labelsize=6)
+            if j == 0:
+                ax.set_ylabel(f"{c.pick.title}\nepisode {c.pick.episode_id}, {c.task.episode.scene_id}\nz (m)", fontsize=8)
+        for ax in axes[i][len(c.records):]:
+            ax.set_axis_off()
+    handles, labels = [], []
+    for ax in axes.flat:
+        for h, lab in zip(*ax.get_legend_handles_labels()):
+            if lab not in labels:
+                handles.append(h)
+                labels.append(lab)
+    extra = _legend_handles()
+    fig.legend(handles + extra, labels + [h.get_label() for h in extra], loc="lower center", ncol=5, fontsize=8,
+               bbox_to_anchor=(0.5, 0.0))
+    fig.suptitle(f"{SPLIT}: trajectories and predicted waypoints of the same episodes, per agent", fontsize=11)
+    fig.tight_layout(rect=(0, 0.05, 1, 0.97))
+    return fig
+
+
+def panorama_decision(record: wk.EpisodeRecord) -> int:
+    """The decision whose panorama is shown: the first where a predicted waypoint is blocked (the paper's
+    'inaccessible waypoints'), else the one with the most waypoints (first on ties), 0 without decisions."""
+    ds = [d for d in record.decisions if len(d.ends)]
+    if not ds:
+        return 0
+    blocked = next((d.t for d in ds if not np.asarray(d.open, bool).all()), None)
+    return blocked if blocked is not None else max(ds, key=lambda d: (len(d.ends), -d.t)).t
+
+
+def panorama_figure(world: Any, record: wk.EpisodeRecord, t: int | None = None, res: int = 96,
+                    render: Callable[..., Mapping[str, np.ndarray]] | None = None) -> Any:
+    """One decision of a waypoint agent: the RGB-D panorama with its waypoints' directions (walkthrough.plot_panorama),
+    the predictor's heatmap with its NMS peaks (plot_heatmap_polar) and the waypoints on the map."""
+    import matplotlib.pyplot as plt
+
+    t = panorama_decision(record) if t is None else t
+    d = record.decisions[t]
+    pano = (render or wk.render_panorama)(world, record.task.episode.scene_id, d.position, d.heading, res)
+    fig = plt.figure(figsize=(14, 8.5))
+    grid = fig.add_gridspec(3, 2, height_ratios=[0.7, 0.7, 2.2], hspace=0.45, wspace=0.25)
+    wk.plot_panorama([fig.add_subplot(grid[0, :]), fig.add_subplot(grid[1, :])], pano, d, world.profile.env.max_depth)
+    if d.heatmap is not None:
+        wk.plot_heatmap_polar(fig.add_subplot(grid[2, 0], projection="polar"), d)
+    else:
+        fig.add_subplot(grid[2, 0]).set_axis_off()
+    wk.plot_candidates_topdown(fig.add_subplot(grid[2, 1]), world, record, d)
+    blocked = int((~np.asarray(d.open, bool)).sum())
+    fig.suptitle(f"{record.label}, episode {record.task.episode.episode_id}, decision {d.t} of {len(record.decisions)}: "
+                 f"{len(d.ends)} waypoints ({blocked} blocked), chose {wk.choice_label(d)}, oracle {wk.option_label(d, d.oracle)}",
+                 fontsize=10)
+    return fig
