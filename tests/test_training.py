@@ -151,3 +151,41 @@ def test_paired_comparison_of_released_format_files(tmp_path) -> None:
     (tmp_path / "bad.json").write_text(json.dumps({"1": {"success": "yes"}}))
     with pytest.raises(DataError, match="1.success"):
         compare_episode_files(a, tmp_path / "bad.json")
+
+
+def test_sliding_variant_switches_only_the_motion_rule() -> None:
+    from vlnrepro.training.world import RXR_AGENT, agent_of
+
+    s = spec(dataset="rxr", variant="sliding")
+    assert s.run_id == "rxr-cma-graph-sliding-s0" and s.sliding is True and spec(dataset="rxr").sliding is None
+    with pytest.raises(ValueError, match="slides already"):
+        spec(variant="sliding")  # the R2R agent slides by default
+    slid = agent_of("rxr", True)
+    assert slid.allow_sliding and not RXR_AGENT.allow_sliding
+    assert replace(slid, allow_sliding=False) == RXR_AGENT and agent_of("rxr") == RXR_AGENT == agent_of("rxr", False)
+
+    class World:  # a stand-in with the wrong motion rule for the spec
+        agent = RXR_AGENT
+    with pytest.raises(ValueError, match="allow_sliding"):
+        trainer._check_world(s, World())
+
+
+def test_rxr_benchmark_has_a_selection_and_a_test_split() -> None:
+    from vlnrepro.config import load_profile
+    from vlnrepro.data.benchmark_episodes import split_sizes
+
+    sizes = split_sizes(load_profile("smoke"), "rxr")
+    assert set(sizes) == {"train", "val_seen", "val_unseen", "test"}
+    assert sizes["val_seen"] == sizes["test"] == sizes["val_unseen"] > 0
+
+
+def test_leaderboard_formats() -> None:
+    import json
+
+    preds = {7: [{"position": [0.0, 0.1, 0.2], "heading": 0.5, "stop": False}, {"position": [0.25, 0.1, 0.2], "heading": 0.5, "stop": True}]}
+    r2r = json.loads(result_files.leaderboard_text(preds, "r2r"))
+    assert list(r2r) == ["7"] and r2r["7"][-1]["stop"] is True and len(r2r["7"]) == 2
+    lines = result_files.leaderboard_text(preds, "rxr", {7: 70}).splitlines()
+    assert [json.loads(x) for x in lines] == [{"instruction_id": 70, "path": [[0.0, 0.1, 0.2], [0.25, 0.1, 0.2]]}]
+    with pytest.raises(ValueError, match="format"):
+        result_files.leaderboard_text(preds, "csv")

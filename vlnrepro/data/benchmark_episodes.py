@@ -88,12 +88,13 @@ class House:
 
 
 def split_sizes(profile: Profile, style: str) -> dict[str, int]:
-    """Episodes per split for a style (RxR-style has train and val_unseen only)."""
+    """Episodes per split for a style. RxR-style: the profile sizes train and val_unseen; val_seen (model selection,
+    in the train houses) and test get val_unseen's size."""
     e = profile.episodes
     if style == "r2r":
         return {"train": e.r2r_train, "val_seen": e.r2r_val_seen, "val_unseen": e.r2r_val_unseen, "test": e.r2r_test}
     if style == "rxr":
-        return {"train": e.rxr_train, "val_unseen": e.rxr_val_unseen}
+        return {"train": e.rxr_train, "val_seen": e.rxr_val_unseen, "val_unseen": e.rxr_val_unseen, "test": e.rxr_val_unseen}
     raise ValueError(f"unknown episode style {style!r} (known: r2r, rxr)")
 
 

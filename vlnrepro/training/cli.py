@@ -31,7 +31,8 @@ def add_train(sub: argparse._SubParsersAction) -> None:
     tr.add_argument("--dataset", default="r2r", choices=["r2r", "rxr"])
     tr.add_argument("--agent", required=True, choices=["cma", "vlnbert"])
     tr.add_argument("--actions", required=True, help="action space (EXPERIMENTS.md §1)")
-    tr.add_argument("--variant", default="", choices=["", "no-language"])
+    tr.add_argument("--variant", default="", choices=["", "no-language", "sliding"],
+                    help="no-language: instruction-blind; sliding: the RxR agent with sliding on (Table A2)")
     tr.add_argument("--seed", type=int, default=0)
     tr.add_argument("--epochs", type=int, default=None, help="override the profile's epochs")
 
@@ -47,7 +48,7 @@ def train_command(args: argparse.Namespace) -> dict[str, Any]:
     spec = run_spec(args.profile, args.dataset, args.agent, args.actions, args.variant, args.seed)
     if args.epochs is not None:
         spec = replace(spec, epochs=int(args.epochs))
-    world = World(load_profile(args.profile), cache_dir(args.profile), 0, args.dataset, spec.observations)
+    world = World(load_profile(args.profile), cache_dir(args.profile), 0, args.dataset, spec.observations, spec.sliding)
     out = runs_root(args.profile) / spec.run_id
     result = train(spec, out, world, progress=group.writer)
     if group.writer:
@@ -68,8 +69,8 @@ def evaluate_benchmark(args: argparse.Namespace) -> dict[str, Path]:
         run_dir = runs_root(args.profile) / args.run
         world = World(profile, cache_dir(args.profile), 0, dataset, observations)
         spec, policy = load_trained_policy(run_dir, world)
-        if spec.dataset != dataset:
-            world = World(profile, cache_dir(args.profile), 0, spec.dataset, observations)
+        if spec.dataset != dataset or spec.sliding is not None:
+            world = World(profile, cache_dir(args.profile), 0, spec.dataset, observations, spec.sliding)
             spec, policy = load_trained_policy(run_dir, world)
         agent, dataset, train_actions = "network", spec.dataset, spec.actions
         tokens = tokens_kind(spec.agent)
@@ -151,25 +152,18 @@ def add_inference(sub: argparse._SubParsersAction) -> None:
 
 def inference_command(args: argparse.Namespace) -> Path:
     """Greedy trajectories of a trained run on a split, written in the chosen format (atomically)."""
-    import json
-
     from vlnrepro.io_utils import atomic_write_text
     from vlnrepro.training.trainer import evaluate_tasks, load_trained_policy, tokens_kind
 
     profile = load_profile(args.profile)
     run_dir = runs_root(args.profile) / args.run
     spec_doc = result_files.read_json(run_dir / "spec.json") if (run_dir / "spec.json").exists() else {}
-    world = World(profile, cache_dir(args.profile), 0, spec_doc.get("dataset", "r2r"))
+    world = World(profile, cache_dir(args.profile), 0, spec_doc.get("dataset", "r2r"), sliding=True if spec_doc.get("variant") == "sliding" else None)
     spec, policy = load_trained_policy(run_dir, world)
     space = capped(action_space(spec.actions), spec.max_actions)
     predictor = world.predictor() if space.needs_predictor else None
     tasks = world.tasks(args.split, tokens_kind(spec.agent))
     _, _, predictions = evaluate_tasks(tasks, space, world, policy, predictor, profile.training.batch_size, spec.dataset)
-    if args.format == "r2r":
-        doc = {str(k): [result_files.prediction_entry(e["position"], e["heading"], e["stop"]) for e in v] for k, v in predictions.items()}
-        text = json.dumps(doc)
-    else:  # RxR-CE leaderboard: one JSON object per line; instruction_id = the episode's (our episodes: its id)
-        ids = {t.episode.episode_id: t.episode.instruction_extra.get("instruction_id", t.episode.episode_id) for t in tasks}
-        text = "".join(json.dumps({"instruction_id": int(ids[k]), "path": [e["position"] for e in v]}) + "\n"
-                       for k, v in predictions.items())
-    return atomic_write_text(args.out, text)
+    # RxR-CE: instruction_id = the episode's (our episodes: its id)
+    ids = {t.episode.episode_id: t.episode.instruction_extra.get("instruction_id", t.episode.episode_id) for t in tasks}
+    return atomic_write_text(args.out, result_files.leaderboard_text(predictions, args.format, ids))

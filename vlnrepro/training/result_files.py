@@ -93,6 +93,22 @@ def write_predictions(out_dir: str | Path, split: str, predictions: Mapping[Any,
     return atomic_write_bytes(result_paths(out_dir, split)["predictions"], gzip.compress(data, mtime=0))
 
 
+LEADERBOARD_FORMATS = ("r2r", "rxr")
+
+
+def leaderboard_text(predictions: Mapping[Any, Sequence[Mapping[str, Any]]], fmt: str,
+                     instruction_ids: Mapping[Any, Any] | None = None) -> str:
+    """A split's trajectories in VLN-CE's leaderboard formats: r2r = JSON {episode_id: [{position, heading, stop}]};
+    rxr = JSON lines {instruction_id, path} (instruction_ids: episode id -> instruction id, default the episode id)."""
+    if fmt == "r2r":
+        return json.dumps({str(k): [prediction_entry(e["position"], e["heading"], e["stop"]) for e in v] for k, v in predictions.items()})
+    if fmt == "rxr":
+        ids = instruction_ids or {}
+        return "".join(json.dumps({"instruction_id": int(ids.get(k, k)), "path": [list(map(float, e["position"])) for e in v]}) + "\n"
+                       for k, v in predictions.items())
+    raise ValueError(f"leaderboard format {fmt!r}: expected one of {LEADERBOARD_FORMATS}")
+
+
 def _check_number(path: Path, fld: str, value: Any) -> None:
     """A stat value is a number or null, else DataError."""
     if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))):

@@ -33,10 +33,10 @@ from vlnrepro.io_utils import DataError, atomic_write_json, atomic_write_text, r
 from vlnrepro.training import distributed, result_files
 from vlnrepro.training.checkpoint import load_checkpoint, numpy_state, restore_numpy, save_checkpoint
 from vlnrepro.training.engine import BatchConfig, run_batch
-from vlnrepro.training.world import World, check_dataset
+from vlnrepro.training.world import World, agent_of, check_dataset
 
 AGENTS = ("cma", "vlnbert")
-VARIANTS = ("", "no-language")
+VARIANTS = ("", "no-language", "sliding")  # sliding: an agent without sliding (RxR) trained and run with it (Table A2)
 RATIOS = {("r2r", "cma"): 0.75, ("r2r", "vlnbert"): 0.5, ("rxr", "cma"): 0.75, ("rxr", "vlnbert"): 0.75}
 TRAINER_CODE = ("vlnrepro.training.trainer", "vlnrepro.training.engine", "vlnrepro.training.distributed", "vlnrepro.agents.networks", "vlnrepro.agents.cma",
                 "vlnrepro.agents.vlnbert", "vlnrepro.agents.candidates", "vlnrepro.agents.execution", "vlnrepro.agents.oracles")
@@ -73,7 +73,14 @@ class RunSpec:
             raise ValueError(f"agent {self.agent!r}: trainable agents are {AGENTS}")
         if self.variant not in VARIANTS:
             raise ValueError(f"variant {self.variant!r}: expected one of {VARIANTS[1:]} or none")
+        if self.variant == "sliding" and check_dataset(self.dataset).allow_sliding:
+            raise ValueError(f"variant 'sliding': the {self.dataset} agent slides already")
         action_space(self.actions)
+
+    @property
+    def sliding(self) -> bool | None:
+        """The motion rule the run's World must use: True for the sliding variant, else the dataset's (None)."""
+        return True if self.variant == "sliding" else None
 
     @property
     def run_id(self) -> str:
@@ -161,7 +168,8 @@ def train(spec: RunSpec, run_dir: str | Path, world: World | None = None, progre
         _check_spec(run_dir, spec_doc, spec_hash, write=False)
     if (run_dir / "result.json").exists():
         return read_json(run_dir / "result.json")
-    world = world or World(load_profile(spec.profile), Path("results") / spec.profile / "cache", 0, spec.dataset, spec.observations)
+    world = world or World(load_profile(spec.profile), Path("results") / spec.profile / "cache", 0, spec.dataset, spec.observations,
+                           spec.sliding)
     _check_world(spec, world)
     space = capped(action_space(spec.actions), spec.max_actions)
     policy = build_run_policy(spec, world)
@@ -264,7 +272,11 @@ def _restore_rank(path: Path, ckpt: dict[str, Any], group: distributed.Group) ->
 
 
 def _check_world(spec: RunSpec, world: World) -> None:
-    """A run trains on the observation source its spec names (ValueError otherwise; stand-in worlds without one pass)."""
+    """A run trains on the observation source and agent its spec names (ValueError otherwise; stand-in worlds
+    without them pass)."""
+    agent = getattr(world, "agent", None)
+    if agent is not None and agent.allow_sliding != agent_of(spec.dataset, spec.sliding).allow_sliding:
+        raise ValueError(f"{spec.run_id}: the spec's agent has allow_sliding={not agent.allow_sliding}, the world's {agent.allow_sliding}")
     if not hasattr(world, "observations"):
         return
     spacing = world.profile.training.lattice_spacing

@@ -8,11 +8,14 @@ Observations come from one of two sources (`profile.training.observations`, or t
 "lattice" (default) looks the pose up in the house's precomputed feature lattice (vlnrepro.encoders.lattice:
 nearest point of a 0.25 m grid, nearest 15 deg heading; built once per house and encoder, shared by every run);
 "exact" renders and encodes the panorama at the pose (cached per cm / 0.1 deg quantized pose).
+
+The agent is the dataset's (R2R: sliding on; RxR: sliding off); `sliding=True` / `False` switches the motion rule
+only (Table A2's RxR agent with sliding): the body's navmesh cells, lattice and features stay the dataset agent's.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -45,12 +48,20 @@ def check_dataset(dataset: str) -> AgentConfig:
     return DATASETS[dataset]
 
 
+def agent_of(dataset: str, sliding: bool | None = None) -> AgentConfig:
+    """The dataset's agent, with its sliding rule switched when `sliding` is given."""
+    body = check_dataset(dataset)
+    return body if sliding is None or bool(sliding) == body.allow_sliding else replace(body, allow_sliding=bool(sliding))
+
+
 class World:
     """A profile's benchmark for one dataset style: lazily built envs, graphs, features; episodes per split."""
 
-    def __init__(self, profile: Profile, cache_dir: str | Path, seed: int = 0, dataset: str = "r2r", observations: str | None = None):
+    def __init__(self, profile: Profile, cache_dir: str | Path, seed: int = 0, dataset: str = "r2r", observations: str | None = None,
+                 sliding: bool | None = None):
         self.profile, self.cache_dir, self.seed, self.dataset = profile, Path(cache_dir), int(seed), dataset
-        self.agent = check_dataset(dataset)
+        self.body = check_dataset(dataset)  # navigability, camera, lattice: the dataset agent's
+        self.agent = agent_of(dataset, sliding)  # the motion rule of the envs
         self.observations = observations or profile.training.observations
         if self.observations not in OBSERVATION_SOURCES:
             raise ValueError(f"observations {self.observations!r}: expected one of {OBSERVATION_SOURCES}")
@@ -73,16 +84,18 @@ class World:
 
         return get_scene(benchmark_id_of(scene_id), self.cache_dir / "scenes", HouseConfig.from_profile(self.profile.scenes))
 
-    def navmesh(self, scene_id: str) -> Any:
-        """The scene's NavMesh for the dataset's agent (one per scene, shared by its envs; built once per house
-        and agent on disk, in <cache>/navmeshes/, by vlnrepro.environment.navmesh_cache)."""
-        if scene_id not in self._navmeshes:
+    def navmesh(self, scene_id: str, agent: AgentConfig | None = None) -> Any:
+        """The scene's NavMesh for the world's agent (or `agent`): one per scene, shared by its envs; built once per
+        house and agent on disk, in <cache>/navmeshes/, by vlnrepro.environment.navmesh_cache."""
+        agent = agent or self.agent
+        key = scene_id if agent == self.agent else f"{scene_id}|{agent}"
+        if key not in self._navmeshes:
             from vlnrepro.environment.navmesh_cache import NavMeshCache
 
             if self._navmesh_cache is None:
                 self._navmesh_cache = NavMeshCache(self.cache_dir / "navmeshes")
-            self._navmeshes[scene_id] = self._navmesh_cache.get(self.scene(scene_id), self.agent, self.profile.env.navmesh_cell)
-        return self._navmeshes[scene_id]
+            self._navmeshes[key] = self._navmesh_cache.get(self.scene(scene_id), agent, self.profile.env.navmesh_cell)
+        return self._navmeshes[key]
 
     def env(self, scene_id: str, slot: int = 0) -> Env:
         """Env number `slot` of a scene (episodes of one house run side by side in separate envs; reused)."""
@@ -164,7 +177,7 @@ class World:
         """The LatticeStore of the profile's encoder, render settings, agent and lattice spacing (`<cache>/lattices`)."""
         from vlnrepro.encoders.lattice import LatticeConfig, LatticeSpec, LatticeStore
 
-        spec = LatticeSpec.from_env(self.profile.env, self.agent, LatticeConfig(spacing=self.profile.training.lattice_spacing))
+        spec = LatticeSpec.from_env(self.profile.env, self.body, LatticeConfig(spacing=self.profile.training.lattice_spacing))
         return LatticeStore(self.cache_dir / "lattices", self.encoder(), spec, progress=True)
 
     def lattice_source(self) -> Any:
@@ -181,7 +194,7 @@ class World:
                 log_cache_use(store.cache_dir, "feature_lattice", f"{scene_id}/{store.key(scene)}", found is not None)
                 if found is not None:
                     return found
-                return store.build(scene, self.navmesh(scene_id))
+                return store.build(scene, self.navmesh(scene_id, self.body))
 
             self._lattices = LatticeObservations(lattice, factory=Observation, max_houses=64)
         return self._lattices
