@@ -33,7 +33,9 @@ EVAL_CODE = ("vlnrepro.training.trainer", "vlnrepro.training.world", "vlnrepro.m
 # metric column -> (per-episode key, scale): SR / SPL / nDTW / SDTW / OSR in points, TL / NE in metres
 METRICS = {"TL": ("path_length", 1.0), "NE": ("distance_to_goal", 1.0), "OSR": ("oracle_success", 100.0),
            "nDTW": ("ndtw", 100.0), "SDTW": ("sdtw", 100.0), "SR": ("success", 100.0), "SPL": ("spl", 100.0),
-           "Time": ("seconds", 1.0)}
+           "Time": ("seconds", 1.0), "Escapes": ("escapes", 1.0)}
+# per-episode keys the rollout reports beyond the result files' STAT_KEYS (kept beside them in stats_extra_ckpt_{S}.json)
+EXTRA_KEYS = ("decisions", "escapes")
 
 
 @dataclass(frozen=True)
@@ -44,7 +46,7 @@ class Row:
     agent: str  # cma | vlnbert | oracle | random
     actions: str  # training action space (controls: the evaluated one)
     eval_actions: str = ""  # evaluation action space when it differs from training
-    variant: str = ""  # "" | "no-language"
+    variant: str = ""  # "" | "no-language" | "sliding" (the RxR agent with sliding on)
     dataset: str = "r2r"
     group: str = "paper"  # "paper" | "control"
     label: str = ""
@@ -53,6 +55,11 @@ class Row:
     def trained(self) -> bool:
         """Whether the row needs a training run."""
         return self.agent in TRAINED_AGENTS
+
+    @property
+    def sliding(self) -> bool | None:
+        """The motion rule of the row's World: True for the sliding variant, else the dataset's (None)."""
+        return True if self.variant == "sliding" else None
 
     @property
     def evaluated_actions(self) -> str:
@@ -77,21 +84,21 @@ class AgentRunner:
         self.profile, self.results_dir, self.seed, self.progress = profile, Path(results_dir), int(seed), progress
         self.cache_dir = self.results_dir / "cache"
         self.runs_dir = self.results_dir / "runs"
-        self._worlds: dict[tuple[str, str], Any] = {}
+        self._worlds: dict[tuple[str, str, bool | None], Any] = {}
         self._factory = world_factory
         self.timings: dict[str, float] = {}
 
-    def world(self, dataset: str, observations: str | None = None) -> Any:
-        """The World of a dataset style and observation source (one each, reused)."""
+    def world(self, dataset: str, observations: str | None = None, sliding: bool | None = None) -> Any:
+        """The World of a dataset style, observation source and sliding rule (one each, reused)."""
         obs = observations or self.profile.training.observations
-        key = (dataset, obs)
+        key = (dataset, obs, sliding)
         if key not in self._worlds:
             if self._factory is not None:
-                self._worlds[key] = self._factory(dataset, obs)
+                self._worlds[key] = self._factory(dataset, obs) if sliding is None else self._factory(dataset, obs, sliding)
             else:
                 from vlnrepro.training.world import World
 
-                self._worlds[key] = World(self.profile, self.cache_dir, 0, dataset, obs)
+                self._worlds[key] = World(self.profile, self.cache_dir, 0, dataset, obs, sliding)
         return self._worlds[key]
 
     def run_dir(self, row: Row) -> Path:
@@ -107,7 +114,7 @@ class AgentRunner:
         spec = run_spec(self.profile, row.dataset, row.agent, row.actions, row.variant, self.seed)
         self._set_aside_stale(self.run_dir(row), asdict(spec))
         t0 = time.perf_counter()
-        result = train(spec, self.run_dir(row), self.world(row.dataset, spec.observations), self.progress)
+        result = train(spec, self.run_dir(row), self.world(row.dataset, spec.observations, row.sliding), self.progress)
         self.timings[f"train {row.run_id(self.seed)}"] = time.perf_counter() - t0
         return result
 
@@ -128,7 +135,7 @@ class AgentRunner:
 
     def _eval_key(self, row: Row, split: str, observations: str, limit: int) -> str:
         """Digest of everything an evaluation's numbers depend on (run spec, spaces, source, episodes, code)."""
-        world = self.world(row.dataset, observations)
+        world = self.world(row.dataset, observations, row.sliding)
         episodes = Path(world.episode_files()[split])
         run_spec_doc = read_json(self.run_dir(row) / "spec.json") if row.trained else {}
         doc = {"row": asdict(row) | {"row": "", "label": "", "group": ""}, "split": split, "observations": observations,
@@ -137,8 +144,12 @@ class AgentRunner:
                "code": code_version(*EVAL_CODE), "profile_env": asdict(self.profile.env)}
         return result_files.spec_digest(doc)
 
-    def evaluate(self, row: Row, split: str, observations: str | None = None, limit: int = 0) -> dict[str, dict[str, Any]]:
-        """Per-episode stats of the row on a split (greedy; written as result files; reused while the key matches)."""
+    def evaluate(self, row: Row, split: str, observations: str | None = None, limit: int = 0, extras: bool = False
+                 ) -> dict[str, dict[str, Any]]:
+        """Per-episode stats of the row on a split (greedy; written as result files; reused while the key matches).
+
+        The EXTRA_KEYS (e.g. `escapes`) are merged in when their side file exists; extras=True re-evaluates a cached
+        evaluation written before the side file was kept."""
         from vlnrepro.agents.action_spaces import action_space, capped
         from vlnrepro.training.trainer import action_cap, evaluate_tasks, load_trained_policy, tokens_kind
 
@@ -150,9 +161,11 @@ class AgentRunner:
         key = self._eval_key(row, split, obs, limit)
         index_path = out / "evaluations.json"
         index = read_json(index_path) if index_path.exists() else {}
-        if index.get(name, {}).get("key") == key and result_files.result_paths(out, name)["stats_ep"].exists():
-            return result_files.read_stats(out, name)[1]
-        world = self.world(row.dataset, obs)
+        extra = extra_stats_path(out, name)
+        if index.get(name, {}).get("key") == key and result_files.result_paths(out, name)["stats_ep"].exists() \
+                and (extra.exists() or not extras):
+            return read_stats_with_extras(out, name)
+        world = self.world(row.dataset, obs, row.sliding)
         space = capped(action_space(row.evaluated_actions), action_cap(self.profile))
         policy, agent, tokens = None, row.agent, "words"
         if row.trained:
@@ -169,10 +182,11 @@ class AgentRunner:
                                           "profile": self.profile.name, "seed": self.seed})
         result_files.write_stats(out, name, per_episode)
         result_files.write_predictions(out, name, predictions)
+        atomic_write_json(extra, {str(e): {k: s[k] for k in EXTRA_KEYS if k in s} for e, s in per_episode.items()}, indent=2)
         index = read_json(index_path) if index_path.exists() else {}
         index[name] = {"key": key, "episodes": len(per_episode), "seconds": round(seconds, 2), "observations": obs}
         atomic_write_json(index_path, index)
-        return result_files.read_stats(out, name)[1]
+        return read_stats_with_extras(out, name)
 
     def time_episodes(self, row: Row, split: str = "val_unseen", n: int = 10) -> dict[str, float]:
         """Seconds of exact inference (render + encode + act, one episode at a time, one process) per episode id of the
@@ -189,7 +203,7 @@ class AgentRunner:
         index = read_json(index_path) if index_path.exists() else {}
         if index.get(name, {}).get("key") == key:
             return {str(k): float(v) for k, v in index[name]["seconds_per_episode"].items()}
-        world = self.world(row.dataset, "exact")
+        world = self.world(row.dataset, "exact", row.sliding)
         space = capped(action_space(row.evaluated_actions), action_cap(self.profile))
         policy, agent, tokens = None, row.agent, "words"
         if row.trained:
@@ -221,6 +235,22 @@ class AgentRunner:
                 times[r.row] = self.time_episodes(r, time_split, time_episodes)
             self.timings[f"row {r.row}"] = time.perf_counter() - t0
         return evals, times
+
+
+def extra_stats_path(run_dir: str | Path, name: str) -> Path:
+    """stats_extra_ckpt_{S}.json beside a split's stats_ep_ckpt_{S}.json: the EXTRA_KEYS per episode id."""
+    p = result_files.result_paths(run_dir, name)["stats_ep"]
+    return p.with_name(p.name.replace("stats_ep_ckpt_", "stats_extra_ckpt_", 1))
+
+
+def read_stats_with_extras(run_dir: str | Path, name: str) -> dict[str, dict[str, Any]]:
+    """Per-episode stats of a split's result files, with the EXTRA_KEYS merged in when their side file exists."""
+    per = result_files.read_stats(run_dir, name)[1]
+    path = extra_stats_path(run_dir, name)
+    if path.exists():
+        extra = read_json(path)
+        per = {e: {**s, **extra.get(e, {})} for e, s in per.items()}
+    return per
 
 
 def seconds_stats(times: Mapping[str, float]) -> dict[str, dict[str, float]]:

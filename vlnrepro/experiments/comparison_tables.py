@@ -1,0 +1,331 @@
+"""Tables 5, 6 and A2 (EXPERIMENTS.md §6): our agents beside the low-level CMA ("VLN-CE") on R2R and RxR, and RxR
+agents with and without sliding. Rows are `agent_tables.Row`s; Table 5 reuses Table 4's runs (rows 4, 9 and 5:
+same `Row`s, same run ids, trained once), Table A2's no-sliding rows are Table 6's runs.
+
+The paper's other methods (LAW, SASRA, Waypoint Models) are printed from its table, marked "paper only".
+
+RxR rows need what the library may not offer yet; `rxr_blockers` says what, and the pipelines report such rows
+(and the claims that need them) as not run instead of failing:
+- training needs a `val_seen` split (trainer.train selects the model on it) and the RxR benchmark builds only
+  `train` and `val_unseen` (data.benchmark_episodes.split_sizes);
+- Table 6 is judged on RxR `test`, which the RxR benchmark does not build;
+- Table A2's "with sliding" rows need an RxR agent with sliding on as a selectable dataset (SLIDING_DATASET in
+  training.world.DATASETS); today the only RxR body is RXR_AGENT (sliding off).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+import pandas as pd
+
+from vlnrepro.config import Profile, load_profile
+from vlnrepro.experiments.agent_tables import AgentRunner, Row, agent_table, better, contrast, row_metrics
+from vlnrepro.experiments.claims import bootstrap_claim
+from vlnrepro.experiments.r2r_tables import claims_of_rows
+from vlnrepro.experiments.results import Claim
+from vlnrepro.experiments.table4 import PAPER_ROWS as TABLE4_ROWS
+from vlnrepro.io_utils import atomic_write_text
+
+PAPER_ONLY = "paper only"
+
+# ---------------------------------------------------------------------------------------------------- Table 5
+TABLE5_NOTEBOOK = "05_table5_r2r_ce_comparison"
+TABLE5_SPLITS = ("val_seen", "val_unseen", "test")
+TABLE5_COLUMNS = ("TL", "NE", "nDTW", "OSR", "SR", "SPL")
+_T4 = {r.row: r for r in TABLE4_ROWS}
+TABLE5_ROWS: tuple[Row, ...] = (_T4["5"], _T4["4"], _T4["9"])  # the Table 4 runs themselves: low-level CMA, CMA / VLN-BERT predictor-aug
+TABLE5_METHODS = {"5": "VLN-CE", "4": "Ours (CMA)", "9": "Ours (VLN-BERT)"}  # row id -> the paper's method name
+
+# ---------------------------------------------------------------------------------------------------- Table 6
+TABLE6_NOTEBOOK = "06_table6_rxr_ce_comparison"
+TABLE6_SPLITS = ("val_unseen", "test")
+TABLE6_COLUMNS = ("TL", "NE", "SR", "SPL", "nDTW", "SDTW")
+TABLE6_ROWS: tuple[Row, ...] = (Row("vlnce", "cma", "lowlevel", dataset="rxr", label="CMA"),
+                                Row("cma", "cma", "predictor-aug", dataset="rxr", label="CMA"),
+                                Row("vlnbert", "vlnbert", "predictor-aug", dataset="rxr", label="VLN-BERT"))
+TABLE6_METHODS = {"vlnce": "VLN-CE", "cma": "Ours (CMA)", "vlnbert": "Ours (VLN-BERT)"}
+# beyond the paper: the RxR oracle of each evaluated action space (upper bound; needs no training)
+TABLE6_CONTROLS: tuple[Row, ...] = tuple(Row(f"oracle:{a}", "oracle", a, dataset="rxr", group="control", label="oracle")
+                                         for a in ("predictor", "lowlevel"))
+INFERENCE_FILE = "inference_{split}_rxr.jsonl"  # VLN-CE's RxR leaderboard format, in the run folder
+
+# ---------------------------------------------------------------------------------------------------- Table A2
+TABLEA2_NOTEBOOK = "tableA2_rxr_sliding"
+SLIDING_DATASET = "rxr-slide"  # the RxR body with sliding on, once training.world.DATASETS offers it
+TABLEA2_COLUMNS = ("NE", "SR", "SPL", "nDTW")
+TABLEA2_AGENTS = (("CMA", "cma"), ("VLN-BERT", "vlnbert"))
+A2_MODES = (("noslide", "rxr"), ("slide", SLIDING_DATASET))
+TABLEA2_ROWS: tuple[Row, ...] = tuple(Row(f"{label}:{mode}", agent, "predictor-aug", dataset=ds, label=label)
+                                      for label, agent in TABLEA2_AGENTS for mode, ds in A2_MODES)
+# beyond the paper: the RxR oracle with predicted waypoints (no training; without sliding = Table 6's control)
+TABLEA2_CONTROLS: tuple[Row, ...] = tuple(Row(f"oracle:{mode}", "oracle", "predictor", dataset=ds, group="control", label="oracle")
+                                          for mode, ds in A2_MODES)
+
+
+@dataclass
+class ComparisonResult:
+    """What a comparison notebook shows: the table, claims, what was not run (and why), evaluations, files."""
+
+    table: pd.DataFrame
+    claims: list[Claim]
+    not_run: list[str]
+    evaluations: dict[tuple[str, str], dict[str, Any]]
+    timings: dict[str, float] = field(default_factory=dict)
+    files: dict[str, str] = field(default_factory=dict)  # row id -> inference file written
+
+    def figures(self, prefix: str, splits: Sequence[str]) -> dict[str, float]:
+        """figures.json entries: SR / SPL of every evaluated row on the splits (e.g. t5_test_sr_4)."""
+        out: dict[str, float] = {}
+        for (row, split), stats in self.evaluations.items():
+            if split in splits and stats:
+                m = row_metrics(stats, ["SR", "SPL"])
+                tag = split.replace("val_", "")
+                out[f"{prefix}_{tag}_sr_{row}"], out[f"{prefix}_{tag}_spl_{row}"] = m["SR"], m["SPL"]
+        return out
+
+
+# ---------------------------------------------------------------------------------------------------- helpers
+def paper_only_rows(paper: pd.DataFrame, computed: Sequence[str], columns: Sequence[str]) -> pd.DataFrame:
+    """The paper's methods we do not compute, as table lines (group "paper only"; its numbers, no episodes)."""
+    part = paper[~paper["method"].isin(list(computed))]
+    records = []
+    for rec in part.to_dict("records"):
+        line: dict[str, Any] = {"row": "", "method": rec["method"], "group": PAPER_ONLY}
+        line.update({c: rec.get(c, np.nan) for c in columns})
+        records.append(line)
+    return pd.DataFrame.from_records(records, columns=["row", "method", "group", *columns])
+
+
+def with_methods(table: pd.DataFrame, methods: Mapping[str, str]) -> pd.DataFrame:
+    """Insert the paper's method name of each row after `row` (controls: their label)."""
+    out = table.copy()
+    out.insert(1, "method", [methods.get(r, f"{a} (control)") for r, a in zip(out["row"], out["agent"])])
+    return out
+
+
+def add_paper_only(table: pd.DataFrame, paper: pd.DataFrame, methods: Mapping[str, str]) -> pd.DataFrame:
+    """Our rows, then the paper-only methods with the paper's numbers in the same metric columns."""
+    metric_cols = [c for c in table.columns if c in paper.columns and c != "method"]
+    extra = paper_only_rows(paper, list(methods.values()), metric_cols)
+    if extra.empty:
+        return table
+    return pd.concat([table, extra], ignore_index=True)
+
+
+def vs_paper(table: pd.DataFrame, paper: pd.DataFrame) -> pd.DataFrame:
+    """Our computed rows beside the paper's (matched on `method`), metric by metric (`<m>`, `<m>_paper`)."""
+    ours = table[table["group"] != PAPER_ONLY]
+    ours = ours[ours["method"].isin(paper["method"])]
+    metrics = [c for c in paper.columns if c != "method" and c in ours.columns]
+    merged = ours[["method", "row"] + metrics].merge(paper[["method"] + metrics], on="method", suffixes=("", "_paper"))
+    return merged[["method", "row"] + [c for m in metrics for c in (m, f"{m}_paper")]]
+
+
+def at_least(evals: Mapping[str, Mapping[str, Any]], winner: str, loser: str, metric: str, seed: int = 0) -> Claim:
+    """'metric #winner >= #loser' by paired bootstrap: held when the interval of the difference is above zero (a tie is
+    inconclusive: a bootstrap cannot show >= without a tolerance, and EXPERIMENTS.md names none)."""
+    iv = contrast(evals, {winner: 1.0, loser: -1.0}, metric, seed)
+    return bootstrap_claim(f"{metric} #{winner} >= #{loser}", iv,
+                           f"{iv.estimate:+.2f} [{iv.lo:+.2f}, {iv.hi:+.2f}] over {iv.n_units} episodes")
+
+
+def _have(evals: Mapping[tuple[str, str], Mapping[str, Any]], split: str) -> dict[str, Mapping[str, Any]]:
+    """{row: stats} of the rows evaluated (non-empty) on a split."""
+    return {r: v for (r, s), v in evals.items() if s == split and v}
+
+
+# ---------------------------------------------------------------------------------------------------- claims
+def table5_claims(test: Mapping[str, Mapping[str, Any]], seed: int = 0) -> tuple[list[Claim], list[str]]:
+    """T5.sota and T5.bert on R2R test (test: row id -> per-episode stats)."""
+    specs = [
+        ("T5.sota", "on test, both our agents beat the low-level CMA (VLN-CE row) in SR and SPL (#4 > #5, #9 > #5)",
+         ["4", "5", "9"], lambda: [better(test, w, "5", m, seed) for w in ("4", "9") for m in ("SR", "SPL")]),
+        ("T5.bert", "on test, VLN-BERT >= CMA in SPL (#9 >= #4)", ["4", "9"], lambda: [at_least(test, "9", "4", "SPL", seed)]),
+    ]
+    return claims_of_rows(specs, {k for k, v in test.items() if v})
+
+
+def table6_claims(test: Mapping[str, Mapping[str, Any]], seed: int = 0) -> tuple[list[Claim], list[str]]:
+    """T6.sota on RxR test: CMA and VLN-BERT (predictor-aug) beat the low-level CMA in SR, SPL, nDTW, SDTW."""
+    specs = [("T6.sota", "RxR test: both our agents beat the low-level CMA in SR, SPL, nDTW and SDTW",
+              ["cma", "vlnbert", "vlnce"],
+              lambda: [better(test, w, "vlnce", m, seed) for w in ("cma", "vlnbert") for m in ("SR", "SPL", "nDTW", "SDTW")])]
+    return claims_of_rows(specs, {k for k, v in test.items() if v})
+
+
+def tableA2_claims(unseen: Mapping[str, Mapping[str, Any]], seed: int = 0) -> tuple[list[Claim], list[str]]:
+    """A2.slide on RxR val_unseen: SR and SPL with sliding > without, both agents."""
+    specs = [("A2.slide", "sliding helps RxR agents: SR and SPL with sliding > without, both agents",
+              [r.row for r in TABLEA2_ROWS],
+              lambda: [better(unseen, f"{a}:slide", f"{a}:noslide", m, seed) for a, _ in TABLEA2_AGENTS for m in ("SR", "SPL")])]
+    return claims_of_rows(specs, {k for k, v in unseen.items() if v})
+
+
+# ---------------------------------------------------------------------------------------------------- RxR feasibility
+def rxr_splits(profile: Profile) -> tuple[str, ...]:
+    """The splits the RxR benchmark of a profile builds (non-empty ones)."""
+    from vlnrepro.data.benchmark_episodes import split_sizes
+
+    return tuple(s for s, n in split_sizes(profile, "rxr").items() if n > 0)
+
+
+def rxr_blockers(profile: Profile, rows: Sequence[Row], splits: Sequence[str]) -> dict[str, str]:
+    """{row id: why it cannot be computed with this library} for RxR-style rows (empty when all can)."""
+    from vlnrepro.training.world import DATASETS
+
+    have = set(rxr_splits(profile))
+    out: dict[str, str] = {}
+    for r in rows:
+        if r.dataset not in DATASETS:
+            out[r.row] = (f"dataset {r.dataset!r} does not exist (training.world.DATASETS: {sorted(DATASETS)}): no RxR agent "
+                          "with sliding on is selectable")
+        elif r.trained and "val_seen" not in have:
+            out[r.row] = (f"RxR training needs a val_seen split (trainer.train selects the model on it); the {profile.name} "
+                          f"RxR benchmark builds {sorted(have)}")
+        elif not set(splits) & have:
+            out[r.row] = f"none of the splits {list(splits)} exists in the {profile.name} RxR benchmark ({sorted(have)})"
+    return out
+
+
+def missing_splits(profile: Profile, splits: Sequence[str]) -> list[str]:
+    """The table splits the profile's RxR benchmark does not build."""
+    have = set(rxr_splits(profile))
+    return [s for s in splits if s not in have]
+
+
+# ---------------------------------------------------------------------------------------------------- inference file
+def rxr_leaderboard_text(predictions: Mapping[Any, Sequence[Mapping[str, Any]]], instruction_ids: Mapping[str, Any]) -> str:
+    """VLN-CE's RxR leaderboard format, as `python -m vlnrepro inference --format rxr` writes it: one JSON object per
+    line, {"instruction_id": int, "path": [[x, y, z], ...]}, in the predictions' episode order (instruction_ids is
+    keyed by str(episode id))."""
+    return "".join(json.dumps({"instruction_id": int(instruction_ids[str(k)]), "path": [list(map(float, e["position"])) for e in v]}) + "\n"
+                   for k, v in predictions.items())
+
+
+def write_rxr_inference(runner: AgentRunner, row: Row, split: str) -> Path:
+    """The row's evaluation trajectories of a split (its predictions file) in the RxR leaderboard format, written
+    atomically as <run folder>/inference_<split>_rxr.jsonl."""
+    from vlnrepro.training import result_files
+
+    out = runner.run_dir(row)
+    predictions = result_files.read_predictions(out, row.split_name(split))
+    tasks = runner.world(row.dataset).tasks(split)
+    ids = {str(t.episode.episode_id): t.episode.instruction_extra.get("instruction_id", t.episode.episode_id) for t in tasks}
+    return atomic_write_text(out / INFERENCE_FILE.format(split=split), rxr_leaderboard_text(predictions, ids))
+
+
+# ---------------------------------------------------------------------------------------------------- pipelines
+def _evaluate(runner: AgentRunner, rows: Sequence[Row], splits: Sequence[str], extras: bool = False) -> dict[tuple[str, str], dict[str, Any]]:
+    """Train (once) and evaluate rows on the splits."""
+    import time
+
+    evals: dict[tuple[str, str], dict[str, Any]] = {}
+    for r in rows:
+        t0 = time.perf_counter()
+        runner.train(r)
+        for split in splits:
+            evals[(r.row, split)] = runner.evaluate(r, split, extras=extras)
+        runner.timings[f"row {r.row}"] = time.perf_counter() - t0
+    return evals
+
+
+def table5(profile: str, output_dir: str | Path, seed: int = 0, progress: bool = True) -> ComparisonResult:
+    """Table 5: low-level CMA (VLN-CE), CMA and VLN-BERT predictor-aug (Table 4's runs) on R2R val_seen / val_unseen /
+    test; the paper's other methods as paper-only lines; T5.* claims on test."""
+    from vlnrepro.experiments.paper import paper_table
+
+    runner = AgentRunner(load_profile(profile), output_dir, seed, progress)
+    evals = _evaluate(runner, TABLE5_ROWS, TABLE5_SPLITS)
+    table = with_methods(agent_table(TABLE5_ROWS, evals, TABLE5_SPLITS, TABLE5_COLUMNS), TABLE5_METHODS)
+    table = add_paper_only(table, paper_table("table5"), TABLE5_METHODS)
+    claims, missing = table5_claims(_have(evals, "test"), seed)
+    return ComparisonResult(table, claims, missing, evals, dict(runner.timings))
+
+
+def table6(profile: str, output_dir: str | Path, seed: int = 0, controls: bool = True, progress: bool = True) -> ComparisonResult:
+    """Table 6: low-level CMA (VLN-CE), CMA and VLN-BERT predictor-aug trained on the RxR benchmark, on RxR val_unseen and
+    test (+ the RxR oracles as controls); T6.sota on test; the test trajectories of trained rows in the RxR leaderboard
+    format in their run folders. Rows the library cannot compute yet are listed in not_run with the reason."""
+    from vlnrepro.experiments.paper import paper_table
+
+    prof = load_profile(profile)
+    runner = AgentRunner(prof, output_dir, seed, progress)
+    rows = TABLE6_ROWS + (TABLE6_CONTROLS if controls else ())
+    blocked = rxr_blockers(prof, rows, TABLE6_SPLITS)
+    splits = [s for s in TABLE6_SPLITS if s not in missing_splits(prof, TABLE6_SPLITS)]
+    evals = _evaluate(runner, [r for r in rows if r.row not in blocked], splits)
+    files = {r.row: str(write_rxr_inference(runner, r, "test")) for r in TABLE6_ROWS
+             if r.row not in blocked and r.trained and evals.get((r.row, "test"))}
+    table = with_methods(agent_table(rows, evals, TABLE6_SPLITS, TABLE6_COLUMNS), TABLE6_METHODS)
+    table = add_paper_only(table, paper_table("table6"), TABLE6_METHODS)
+    claims, missing = table6_claims(_have(evals, "test"), seed)
+    notes = [f"row {r}: {why}" for r, why in blocked.items()]
+    notes += [f"split {s}: the {prof.name} RxR benchmark does not build it" for s in missing_splits(prof, TABLE6_SPLITS)]
+    return ComparisonResult(table, claims, missing + notes, evals, dict(runner.timings), files)
+
+
+def escape_stats(stats: Mapping[str, Mapping[str, Any]]) -> dict[str, float]:
+    """How often the deadlock escape fired: mean escapes per episode and % of episodes with at least one (NaN when the
+    per-episode stats do not carry `escapes`)."""
+    vals = np.array([float(s["escapes"]) for s in stats.values() if s.get("escapes") is not None], float)
+    if not len(vals):
+        return {"escapes": float("nan"), "escaped_pct": float("nan")}
+    return {"escapes": float(vals.mean()), "escaped_pct": float(100.0 * (vals > 0).mean())}
+
+
+def tableA2_table(evals: Mapping[tuple[str, str], Mapping[str, Any]], split: str = "val_unseen", controls: bool = True) -> pd.DataFrame:
+    """One line per agent (+ the oracle control): noslide_<m>, slide_<m> (NE / SR / SPL / nDTW, escapes, escaped_pct)
+    and <mode>_episodes."""
+    records = []
+    lines = [(label, "paper") for label, _ in TABLEA2_AGENTS] + ([("oracle", "control")] if controls else [])
+    for label, group in lines:
+        rec: dict[str, Any] = {"agent": label, "group": group}
+        for mode, _ in A2_MODES:
+            stats = evals.get((f"{label}:{mode}", split), {})
+            rec.update({f"{mode}_{c}": v for c, v in row_metrics(stats, TABLEA2_COLUMNS).items()})
+            rec.update({f"{mode}_{k}": v for k, v in escape_stats(stats).items()})
+            rec[f"{mode}_episodes"] = len(stats)
+        records.append(rec)
+    return pd.DataFrame.from_records(records)
+
+
+def tableA2(profile: str, output_dir: str | Path, seed: int = 0, controls: bool = True, progress: bool = True) -> ComparisonResult:
+    """Table A2: CMA and VLN-BERT (predictor-aug) on RxR val_unseen without sliding (Table 6's runs) and with sliding
+    (+ the RxR oracle with predicted waypoints as a control); how often the deadlock escape fired; A2.slide. Rows the
+    library cannot compute yet are listed in not_run with the reason."""
+    prof = load_profile(profile)
+    runner = AgentRunner(prof, output_dir, seed, progress)
+    rows = TABLEA2_ROWS + (TABLEA2_CONTROLS if controls else ())
+    blocked = rxr_blockers(prof, rows, ("val_unseen",))
+    evals = _evaluate(runner, [r for r in rows if r.row not in blocked], ("val_unseen",), extras=True)
+    claims, missing = tableA2_claims(_have(evals, "val_unseen"), seed)
+    notes = [f"row {r}: {why}" for r, why in blocked.items()]
+    return ComparisonResult(tableA2_table(evals, "val_unseen", controls), claims, missing + notes, evals, dict(runner.timings))
+
+
+def tableA2_vs_paper(table: pd.DataFrame, paper: pd.DataFrame) -> pd.DataFrame:
+    """Our Table A2 beside the paper's, per agent (the paper's agents only)."""
+    metrics = [c for c in paper.columns if c != "agent" and c in table.columns]
+    merged = table[table["group"] != "control"][["agent"] + metrics].merge(paper[["agent"] + metrics], on="agent", suffixes=("", "_paper"))
+    return merged[["agent"] + [c for m in metrics for c in (m, f"{m}_paper")]]
+
+
+def plot_methods(ax: Any, table: pd.DataFrame, prefix: str, title: str) -> None:
+    """Grouped SR / SPL bars per method of a comparison table (paper-only lines included, hatched)."""
+    x = np.arange(len(table))
+    for i, metric in enumerate(("SR", "SPL")):
+        col = f"{prefix}_{metric}"
+        vals = pd.to_numeric(table[col], errors="coerce") if col in table else pd.Series(np.nan, index=table.index)
+        bars = ax.bar(x + (i - 0.5) * 0.4, vals, 0.4, label=metric)
+        for b, g in zip(bars, table["group"]):
+            if g == PAPER_ONLY:
+                b.set_hatch("//")
+    ax.set_xticks(x, [f"{m}\n({g})" for m, g in zip(table["method"], table["group"])], fontsize=6)
+    ax.set_ylabel("%")
+    ax.set_title(title)
+    ax.legend()
