@@ -1,4 +1,4 @@
-"""Tables 5, 6 and A2: rows and run ids, claims on constructed per-episode stats, paper-only lines, RxR blockers,
+"""Tables 5, 6 and A2: rows and run ids, claims on constructed per-episode stats, paper-only lines, RxR profile gaps,
 the RxR leaderboard file and the pipelines' assembly (with a stand-in runner; no training)."""
 
 import json
@@ -9,7 +9,7 @@ import pytest
 
 from vlnrepro.config import load_profile
 from vlnrepro.experiments import comparison_tables as ct
-from vlnrepro.experiments.agent_tables import EXTRA_KEYS, extra_stats_path, read_stats_with_extras
+from vlnrepro.experiments.agent_tables import EXTRA_KEYS, Row, extra_stats_path, read_stats_with_extras
 from vlnrepro.experiments.paper import paper_table
 from vlnrepro.experiments.table4 import PAPER_ROWS as TABLE4_ROWS
 from vlnrepro.training import result_files
@@ -50,11 +50,16 @@ def test_table6_and_a2_rows():
     assert all(not r.trained and r.group == "control" and r.dataset == "rxr" for r in ct.TABLE6_CONTROLS)
     a2 = {r.row: r for r in ct.TABLEA2_ROWS + ct.TABLEA2_CONTROLS}
     t6 = {r.row: r for r in ct.TABLE6_ROWS}
-    # without sliding = Table 6's runs; with sliding = the same agent and action space on the sliding RxR body
+    # without sliding = Table 6's runs; with sliding = the same agent and action space, RxR with the sliding variant
     assert a2["CMA:noslide"].run_id(0) == t6["cma"].run_id(0) and a2["VLN-BERT:noslide"].run_id(0) == t6["vlnbert"].run_id(0)
-    assert a2["CMA:slide"].dataset == ct.SLIDING_DATASET and a2["CMA:slide"].run_id(0) == "rxr-slide-cma-predictor-aug-s0"
-    assert {r.actions for r in ct.TABLEA2_ROWS} == {"predictor-aug"}
+    assert a2["CMA:noslide"] == Row("CMA:noslide", "cma", "predictor-aug", dataset="rxr", label="CMA")
+    assert a2["CMA:noslide"].sliding is None and a2["CMA:slide"].sliding is True
+    assert {r.dataset for r in a2.values()} == {"rxr"} and {r.actions for r in ct.TABLEA2_ROWS} == {"predictor-aug"}
+    assert a2["CMA:slide"].variant == "sliding" and a2["CMA:slide"].run_id(0) == "rxr-cma-predictor-aug-sliding-s0"
+    assert a2["VLN-BERT:slide"].run_id(0) == "rxr-vlnbert-predictor-aug-sliding-s0"
     assert a2["oracle:noslide"].run_id(0) == ct.TABLE6_CONTROLS[0].run_id(0) == "rxr-oracle-predictor-s0"
+    assert a2["oracle:slide"].run_id(0) == "rxr-oracle-predictor-sliding-s0" and not a2["oracle:slide"].trained
+    assert not hasattr(ct, "SLIDING_DATASET")
 
 
 # ------------------------------------------------------------------------------------------------ claims
@@ -113,30 +118,28 @@ def test_paper_only_rows_and_vs_paper():
     assert len(ct.add_paper_only(t6, paper_table("table6"), ct.TABLE6_METHODS)) == 1
 
 
-# ------------------------------------------------------------------------------------------------ RxR blockers
-def test_rxr_blockers_name_the_missing_pieces():
+# ------------------------------------------------------------------------------------------------ RxR profile gaps
+def test_rxr_benchmark_feeds_every_row_on_smoke():
     prof = load_profile("smoke")
-    splits = set(ct.rxr_splits(prof))
-    blocked = ct.rxr_blockers(prof, ct.TABLE6_ROWS + ct.TABLE6_CONTROLS + ct.TABLEA2_ROWS, ("val_unseen", "test"))
-    assert not any(r.startswith("oracle:") for r in blocked)  # controls need no training
-    for r in ("CMA:slide", "VLN-BERT:slide"):
-        assert ct.SLIDING_DATASET in blocked[r] and "DATASETS" in blocked[r]
-    if "val_seen" not in splits:
-        assert all("val_seen" in blocked[r.row] for r in ct.TABLE6_ROWS)
-    assert ct.missing_splits(prof, ("val_unseen", "test")) == [s for s in ("val_unseen", "test") if s not in splits]
+    assert set(ct.rxr_splits(prof)) == {"train", "val_seen", "val_unseen", "test"}
+    rows = ct.TABLE6_ROWS + ct.TABLE6_CONTROLS + ct.TABLEA2_ROWS + ct.TABLEA2_CONTROLS
+    assert ct.rxr_blockers(prof, rows, ct.TABLE6_SPLITS) == {} and ct.rxr_blockers(prof, rows, ("val_unseen",)) == {}
+    assert ct.missing_splits(prof, ct.TABLE6_SPLITS) == []
 
 
-# ------------------------------------------------------------------------------------------------ RxR leaderboard file
-def test_rxr_leaderboard_format():
-    preds = {"7": [{"position": [0, 0.1, 2], "heading": 0.0, "stop": False}, {"position": [1.5, 0.1, 2.0], "heading": 1.0, "stop": True}],
-             "3": [{"position": [4.0, 0.0, 1.0], "heading": 0.5, "stop": True}]}
-    text = ct.rxr_leaderboard_text(preds, {"7": "107", "3": 3})
-    lines = text.splitlines()
-    assert text.endswith("\n") and len(lines) == 2
-    docs = [json.loads(line) for line in lines]
-    assert [set(d) for d in docs] == [{"instruction_id", "path"}] * 2
-    assert docs[0] == {"instruction_id": 107, "path": [[0.0, 0.1, 2.0], [1.5, 0.1, 2.0]]} and docs[1]["instruction_id"] == 3
-    assert all(isinstance(d["instruction_id"], int) and all(len(p) == 3 for p in d["path"]) for d in docs)
+def test_rxr_blockers_report_a_profile_without_rxr_episodes():
+    from dataclasses import replace
+
+    prof = load_profile("smoke")
+    empty = replace(prof, episodes=replace(prof.episodes, rxr_train=0))
+    blocked = ct.rxr_blockers(empty, ct.TABLE6_ROWS + ct.TABLE6_CONTROLS, ct.TABLE6_SPLITS)
+    assert set(blocked) == {r.row for r in ct.TABLE6_ROWS}  # controls need no training
+    assert all("train" in why and "smoke" in why for why in blocked.values())
+    none = replace(prof, episodes=replace(prof.episodes, rxr_train=0, rxr_val_unseen=0))
+    assert ct.rxr_splits(none) == ()
+    blocked = ct.rxr_blockers(none, ct.TABLEA2_CONTROLS, ("val_unseen",))
+    assert set(blocked) == {"oracle:noslide", "oracle:slide"} and "val_unseen" in blocked["oracle:slide"]
+    assert ct.missing_splits(none, ct.TABLE6_SPLITS) == ["val_unseen", "test"]
 
 
 # ------------------------------------------------------------------------------------------------ escapes
@@ -199,23 +202,45 @@ def test_table5_pipeline_assembles_rows(monkeypatch):
     assert "t5_test_sr_4" in res.figures("t5", ct.TABLE5_SPLITS)
 
 
-def test_table6_and_a2_pipelines_report_blocked_rows(monkeypatch):
-    prof = load_profile("smoke")
-    _FakeRunner.stats = {("oracle:predictor", "val_unseen"): _stats(np.ones(4))}
+def test_table6_and_a2_pipelines_run_every_rxr_row(monkeypatch):
+    base, win, _ = _win_tie(40)
+    _FakeRunner.stats = {(r, s): _stats(v) for s in ct.TABLE6_SPLITS for r, v in (("vlnce", base), ("cma", win), ("vlnbert", win))}
+    _FakeRunner.stats |= {(f"{a}:{m}", "val_unseen"): _stats(v, escapes=np.zeros(len(v), int))
+                          for a, _ in ct.TABLEA2_AGENTS for m, v in (("noslide", base), ("slide", win))}
+    _FakeRunner.stats[("oracle:predictor", "val_unseen")] = _stats(np.ones(4))
     _FakeRunner.calls = []
     monkeypatch.setattr(ct, "AgentRunner", _FakeRunner)
-    blocked = ct.rxr_blockers(prof, ct.TABLE6_ROWS, ct.TABLE6_SPLITS)
+    monkeypatch.setattr(ct, "write_rxr_inference", lambda runner, row, split: f"{row.run_id(0)}/inference_{split}_rxr.jsonl")
     res = ct.table6("smoke", "unused")
-    trained_called = {c[1] for c in _FakeRunner.calls} & {r.run_id(0) for r in ct.TABLE6_ROWS}
-    assert trained_called == {r.run_id(0) for r in ct.TABLE6_ROWS if r.row not in blocked}  # blocked rows are not attempted
-    assert all(any(f"row {r}:" in n for n in res.not_run) for r in blocked)
+    called = {c[1] for c in _FakeRunner.calls}
+    assert {r.run_id(0) for r in ct.TABLE6_ROWS + ct.TABLE6_CONTROLS} <= called
+    assert {(c[1], c[2]) for c in _FakeRunner.calls if c[0] == "evaluate"} >= {(r.run_id(0), s) for r in ct.TABLE6_ROWS for s in ct.TABLE6_SPLITS}
     assert list(res.table["method"][:3]) == ["VLN-CE", "Ours (CMA)", "Ours (VLN-BERT)"]
-    if "test" in ct.missing_splits(prof, ct.TABLE6_SPLITS):
-        assert any(n.startswith("T6.sota") for n in res.not_run) and not res.files
+    assert list(res.table["test_episodes"][:3]) == [40, 40, 40]
+    assert [c.id for c in res.claims] == ["T6.sota"] and res.claims[0].verdict() == "held" and not res.not_run
+    assert set(res.files) == {"vlnce", "cma", "vlnbert"} and res.files["cma"].endswith("inference_test_rxr.jsonl")
+    _FakeRunner.calls = []
     a2 = ct.tableA2("smoke", "unused")
-    assert any("A2.slide" in n for n in a2.not_run) and any(ct.SLIDING_DATASET in n for n in a2.not_run)
-    assert list(a2.table["agent"]) == ["CMA", "VLN-BERT", "oracle"]
-    assert not any("oracle:noslide" in n for n in a2.not_run) and any("oracle:slide" in n for n in a2.not_run)
+    assert {c[1] for c in _FakeRunner.calls} == {r.run_id(0) for r in ct.TABLEA2_ROWS + ct.TABLEA2_CONTROLS}
+    assert "rxr-cma-predictor-aug-sliding-s0" in {c[1] for c in _FakeRunner.calls}
+    assert list(a2.table["agent"]) == ["CMA", "VLN-BERT", "oracle"] and not a2.not_run
+    assert [c.id for c in a2.claims] == ["A2.slide"] and a2.claims[0].verdict() == "held"
+    assert a2.table.iloc[0]["slide_episodes"] == 40 and a2.table.iloc[0]["slide_escapes"] == 0
+
+
+def test_table6_pipeline_reports_rows_a_profile_cannot_feed(monkeypatch):
+    from dataclasses import replace
+
+    prof = load_profile("smoke")
+    empty = replace(prof, episodes=replace(prof.episodes, rxr_train=0))
+    _FakeRunner.stats = {("oracle:predictor", "test"): _stats(np.ones(4))}
+    _FakeRunner.calls = []
+    monkeypatch.setattr(ct, "AgentRunner", _FakeRunner)
+    monkeypatch.setattr(ct, "load_profile", lambda name: empty)
+    res = ct.table6("smoke", "unused")
+    assert not {c[1] for c in _FakeRunner.calls} & {r.run_id(0) for r in ct.TABLE6_ROWS}  # blocked rows are not attempted
+    assert all(any(n.startswith(f"row {r.row}:") for n in res.not_run) for r in ct.TABLE6_ROWS)
+    assert any(n.startswith("T6.sota") for n in res.not_run) and not res.files and res.claims == []
 
 
 def test_write_rxr_inference_from_the_run_folder(tmp_path):
@@ -224,7 +249,18 @@ def test_write_rxr_inference_from_the_run_folder(tmp_path):
     preds = {"5": [{"position": [0.0, 0.0, 0.0], "heading": 0.0, "stop": False}, {"position": [1.0, 0.0, 0.5], "heading": 0.0, "stop": True}]}
     result_files.write_predictions(tmp_path, "test", preds)
     tasks = [SimpleNamespace(episode=SimpleNamespace(episode_id=5, instruction_extra={"instruction_id": 42}))]
-    runner = SimpleNamespace(run_dir=lambda row: tmp_path, world=lambda dataset: SimpleNamespace(tasks=lambda split: tasks))
+    worlds = []
+    runner = SimpleNamespace(run_dir=lambda row: tmp_path,
+                             world=lambda dataset, observations=None, sliding=None: worlds.append((dataset, sliding))
+                             or SimpleNamespace(tasks=lambda split: tasks))
     path = ct.write_rxr_inference(runner, ct.TABLE6_ROWS[1], "test")
-    assert path == tmp_path / "inference_test_rxr.jsonl"
-    assert [json.loads(x) for x in path.read_text().splitlines()] == [{"instruction_id": 42, "path": [[0.0, 0.0, 0.0], [1.0, 0.0, 0.5]]}]
+    assert path == tmp_path / "inference_test_rxr.jsonl" and worlds == [("rxr", None)]
+    text = path.read_text()
+    assert text == result_files.leaderboard_text(result_files.read_predictions(tmp_path, "test"), "rxr", {"5": 42})
+    assert text.endswith("\n") and [json.loads(x) for x in text.splitlines()] == [{"instruction_id": 42, "path": [[0.0, 0.0, 0.0], [1.0, 0.0, 0.5]]}]
+    assert not hasattr(ct, "rxr_leaderboard_text")  # the library's writer, not a copy
+    # an episode without an instruction id: its episode id; a sliding row reads the sliding world's tasks
+    tasks[0] = SimpleNamespace(episode=SimpleNamespace(episode_id=5, instruction_extra={}))
+    a2_slide = {r.row: r for r in ct.TABLEA2_ROWS}["CMA:slide"]
+    doc = json.loads(ct.write_rxr_inference(runner, a2_slide, "test").read_text())
+    assert doc["instruction_id"] == 5 and worlds[-1] == ("rxr", True)

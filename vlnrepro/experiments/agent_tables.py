@@ -115,7 +115,7 @@ class AgentRunner:
         self._set_aside_stale(self.run_dir(row), asdict(spec))
         t0 = time.perf_counter()
         result = train(spec, self.run_dir(row), self.world(row.dataset, spec.observations, row.sliding), self.progress)
-        self.timings[f"train {row.run_id(self.seed)}"] = time.perf_counter() - t0
+        self.timings.setdefault(f"train {row.run_id(self.seed)}", time.perf_counter() - t0)  # the first call trains
         return result
 
     @staticmethod

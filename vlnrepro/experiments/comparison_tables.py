@@ -1,21 +1,19 @@
 """Tables 5, 6 and A2 (EXPERIMENTS.md §6): our agents beside the low-level CMA ("VLN-CE") on R2R and RxR, and RxR
 agents with and without sliding. Rows are `agent_tables.Row`s; Table 5 reuses Table 4's runs (rows 4, 9 and 5:
-same `Row`s, same run ids, trained once), Table A2's no-sliding rows are Table 6's runs.
+same `Row`s, same run ids, trained once), Table A2's no-sliding rows are Table 6's runs and its sliding rows are the
+same agents on RxR with the `sliding` variant (`Row(..., dataset="rxr", variant="sliding")`, run id
+`rxr-<agent>-predictor-aug-sliding-s<seed>`: the RxR-CE body with sliding on).
 
 The paper's other methods (LAW, SASRA, Waypoint Models) are printed from its table, marked "paper only".
 
-RxR rows need what the library may not offer yet; `rxr_blockers` says what, and the pipelines report such rows
-(and the claims that need them) as not run instead of failing:
-- training needs a `val_seen` split (trainer.train selects the model on it) and the RxR benchmark builds only
-  `train` and `val_unseen` (data.benchmark_episodes.split_sizes);
-- Table 6 is judged on RxR `test`, which the RxR benchmark does not build;
-- Table A2's "with sliding" rows need an RxR agent with sliding on as a selectable dataset (SLIDING_DATASET in
-  training.world.DATASETS); today the only RxR body is RXR_AGENT (sliding off).
+RxR runs train on the RxR benchmark's `train` split and select the model on its `val_seen`; Table 6 is judged on
+`test`, Table A2 on `val_unseen` (data.benchmark_episodes.split_sizes). A profile whose RxR benchmark has no episodes
+in a split a row needs is reported by `rxr_blockers`, and the pipelines list such rows (and the claims that need them)
+as not run instead of failing.
 """
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping, Sequence
@@ -56,15 +54,15 @@ INFERENCE_FILE = "inference_{split}_rxr.jsonl"  # VLN-CE's RxR leaderboard forma
 
 # ---------------------------------------------------------------------------------------------------- Table A2
 TABLEA2_NOTEBOOK = "tableA2_rxr_sliding"
-SLIDING_DATASET = "rxr-slide"  # the RxR body with sliding on, once training.world.DATASETS offers it
 TABLEA2_COLUMNS = ("NE", "SR", "SPL", "nDTW")
 TABLEA2_AGENTS = (("CMA", "cma"), ("VLN-BERT", "vlnbert"))
-A2_MODES = (("noslide", "rxr"), ("slide", SLIDING_DATASET))
-TABLEA2_ROWS: tuple[Row, ...] = tuple(Row(f"{label}:{mode}", agent, "predictor-aug", dataset=ds, label=label)
-                                      for label, agent in TABLEA2_AGENTS for mode, ds in A2_MODES)
+A2_MODES = (("noslide", ""), ("slide", "sliding"))  # (column prefix, Row variant): the RxR-CE body, then with sliding on
+TABLEA2_ROWS: tuple[Row, ...] = tuple(Row(f"{label}:{mode}", agent, "predictor-aug", variant=variant, dataset="rxr", label=label)
+                                      for label, agent in TABLEA2_AGENTS for mode, variant in A2_MODES)
 # beyond the paper: the RxR oracle with predicted waypoints (no training; without sliding = Table 6's control)
-TABLEA2_CONTROLS: tuple[Row, ...] = tuple(Row(f"oracle:{mode}", "oracle", "predictor", dataset=ds, group="control", label="oracle")
-                                          for mode, ds in A2_MODES)
+TABLEA2_CONTROLS: tuple[Row, ...] = tuple(Row(f"oracle:{mode}", "oracle", "predictor", variant=variant, dataset="rxr",
+                                              group="control", label="oracle")
+                                          for mode, variant in A2_MODES)
 
 
 @dataclass
@@ -175,20 +173,16 @@ def rxr_splits(profile: Profile) -> tuple[str, ...]:
 
 
 def rxr_blockers(profile: Profile, rows: Sequence[Row], splits: Sequence[str]) -> dict[str, str]:
-    """{row id: why it cannot be computed with this library} for RxR-style rows (empty when all can)."""
-    from vlnrepro.training.world import DATASETS
-
+    """{row id: why it cannot be computed on this profile} for RxR rows (empty when all can): a trained row needs RxR
+    `train` and `val_seen` episodes (training, model selection), every row at least one of the table's splits."""
     have = set(rxr_splits(profile))
     out: dict[str, str] = {}
     for r in rows:
-        if r.dataset not in DATASETS:
-            out[r.row] = (f"dataset {r.dataset!r} does not exist (training.world.DATASETS: {sorted(DATASETS)}): no RxR agent "
-                          "with sliding on is selectable")
-        elif r.trained and "val_seen" not in have:
-            out[r.row] = (f"RxR training needs a val_seen split (trainer.train selects the model on it); the {profile.name} "
-                          f"RxR benchmark builds {sorted(have)}")
+        need = [s for s in ("train", "val_seen") if s not in have] if r.trained else []
+        if need:
+            out[r.row] = f"the {profile.name} RxR benchmark has no {' / '.join(need)} episodes (training needs them)"
         elif not set(splits) & have:
-            out[r.row] = f"none of the splits {list(splits)} exists in the {profile.name} RxR benchmark ({sorted(have)})"
+            out[r.row] = f"the {profile.name} RxR benchmark has no episodes in {' / '.join(splits)}"
     return out
 
 
@@ -199,24 +193,17 @@ def missing_splits(profile: Profile, splits: Sequence[str]) -> list[str]:
 
 
 # ---------------------------------------------------------------------------------------------------- inference file
-def rxr_leaderboard_text(predictions: Mapping[Any, Sequence[Mapping[str, Any]]], instruction_ids: Mapping[str, Any]) -> str:
-    """VLN-CE's RxR leaderboard format, as `python -m vlnrepro inference --format rxr` writes it: one JSON object per
-    line, {"instruction_id": int, "path": [[x, y, z], ...]}, in the predictions' episode order (instruction_ids is
-    keyed by str(episode id))."""
-    return "".join(json.dumps({"instruction_id": int(instruction_ids[str(k)]), "path": [list(map(float, e["position"])) for e in v]}) + "\n"
-                   for k, v in predictions.items())
-
-
 def write_rxr_inference(runner: AgentRunner, row: Row, split: str) -> Path:
-    """The row's evaluation trajectories of a split (its predictions file) in the RxR leaderboard format, written
-    atomically as <run folder>/inference_<split>_rxr.jsonl."""
+    """The row's evaluation trajectories of a split (its predictions file) in VLN-CE's RxR leaderboard format
+    (result_files.leaderboard_text, as `python -m vlnrepro inference --format rxr` writes it), written atomically as
+    <run folder>/inference_<split>_rxr.jsonl."""
     from vlnrepro.training import result_files
 
     out = runner.run_dir(row)
     predictions = result_files.read_predictions(out, row.split_name(split))
-    tasks = runner.world(row.dataset).tasks(split)
+    tasks = runner.world(row.dataset, None, row.sliding).tasks(split)
     ids = {str(t.episode.episode_id): t.episode.instruction_extra.get("instruction_id", t.episode.episode_id) for t in tasks}
-    return atomic_write_text(out / INFERENCE_FILE.format(split=split), rxr_leaderboard_text(predictions, ids))
+    return atomic_write_text(out / INFERENCE_FILE.format(split=split), result_files.leaderboard_text(predictions, "rxr", ids))
 
 
 # ---------------------------------------------------------------------------------------------------- pipelines
@@ -250,7 +237,7 @@ def table5(profile: str, output_dir: str | Path, seed: int = 0, progress: bool =
 def table6(profile: str, output_dir: str | Path, seed: int = 0, controls: bool = True, progress: bool = True) -> ComparisonResult:
     """Table 6: low-level CMA (VLN-CE), CMA and VLN-BERT predictor-aug trained on the RxR benchmark, on RxR val_unseen and
     test (+ the RxR oracles as controls); T6.sota on test; the test trajectories of trained rows in the RxR leaderboard
-    format in their run folders. Rows the library cannot compute yet are listed in not_run with the reason."""
+    format in their run folders. Rows the profile's RxR benchmark cannot feed are listed in not_run with the reason."""
     from vlnrepro.experiments.paper import paper_table
 
     prof = load_profile(profile)
@@ -296,8 +283,8 @@ def tableA2_table(evals: Mapping[tuple[str, str], Mapping[str, Any]], split: str
 
 def tableA2(profile: str, output_dir: str | Path, seed: int = 0, controls: bool = True, progress: bool = True) -> ComparisonResult:
     """Table A2: CMA and VLN-BERT (predictor-aug) on RxR val_unseen without sliding (Table 6's runs) and with sliding
-    (+ the RxR oracle with predicted waypoints as a control); how often the deadlock escape fired; A2.slide. Rows the
-    library cannot compute yet are listed in not_run with the reason."""
+    (the `sliding` variant runs; + the RxR oracle with predicted waypoints, both ways, as a control); how often the
+    deadlock escape fired; A2.slide. Rows the profile's RxR benchmark cannot feed are listed in not_run with the reason."""
     prof = load_profile(profile)
     runner = AgentRunner(prof, output_dir, seed, progress)
     rows = TABLEA2_ROWS + (TABLEA2_CONTROLS if controls else ())
