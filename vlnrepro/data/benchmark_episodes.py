@@ -2,7 +2,8 @@
 
 Splits by house (SPEC 4): train houses -> train and val_seen (val_seen paths never share a start/goal pair with
 train paths), val_unseen houses -> val_unseen, test houses -> test. Sizes are episodes, from the profile
-(`r2r_train`, `r2r_val_seen`, `r2r_val_unseen`, `r2r_test`, `rxr_train`, `rxr_val_unseen`); every path gives
+(`r2r_train`, `r2r_val_seen`, `r2r_val_unseen`, `r2r_test`, `rxr_train`, `rxr_val_unseen`; RxR val_seen and test
+get `rxr_val_unseen`'s size); every path gives
 `instructions_per_path` episodes sharing its trajectory_id (the last path of a split may give fewer).
 
 - R2R-style: a shortest path on the habitat graph with 4-7 nodes whose graph length AND start-goal geodesic
