@@ -237,6 +237,18 @@ class AgentRunner:
         return evals, times
 
 
+def pick_rows(rows: Sequence[Row], ids: Sequence[str] | None, table: str) -> tuple[Row, ...]:
+    """The rows named by id (None / empty = all), in table order; ValueError naming the table for an unknown id."""
+    if not ids:
+        return tuple(rows)
+    known = {r.row for r in rows}
+    unknown = [i for i in ids if str(i) not in known]
+    if unknown:
+        raise ValueError(f"{table} rows {unknown}: known rows are {[r.row for r in rows]}")
+    wanted = {str(i) for i in ids}
+    return tuple(r for r in rows if r.row in wanted)
+
+
 def extra_stats_path(run_dir: str | Path, name: str) -> Path:
     """stats_extra_ckpt_{S}.json beside a split's stats_ep_ckpt_{S}.json: the EXTRA_KEYS per episode id."""
     p = result_files.result_paths(run_dir, name)["stats_ep"]

@@ -15,7 +15,8 @@ import numpy as np
 import pandas as pd
 
 from vlnrepro.config import load_profile
-from vlnrepro.experiments.agent_tables import AgentRunner, Row, agent_table, auto_count, better, row_metrics, seconds_stats, within
+from vlnrepro.experiments.agent_tables import (AgentRunner, Row, agent_table, auto_count, better, pick_rows, row_metrics, seconds_stats,
+                                                  within)
 from vlnrepro.experiments.claims import all_of
 from vlnrepro.experiments.results import Claim
 
@@ -144,31 +145,41 @@ def _flag_columns(table: pd.DataFrame, flags: Mapping[str, tuple[Any, Any]], nam
     return table
 
 
-def table1(profile: str, output_dir: str | Path, seed: int = 0, time_episodes: int = 0, progress: bool = True) -> AgentTableResult:
-    """Table 1: CMA with graph / graph-select / graph-teleport / low-level actions (time_episodes 0: auto, < 0: no timing)."""
-    runner, evals, times = _run(profile, output_dir, seed, TABLE1_ROWS, time_episodes, progress)
-    table = _flag_columns(agent_table(TABLE1_ROWS, evals, SPLITS, COLUMNS, _time_table(times)), TABLE1_FLAGS, ("select", "teleport"))
-    claims, missing = table1claims_of_rows({r.row: evals[(r.row, "val_unseen")] for r in TABLE1_ROWS}, times, seed)
+def table1(profile: str, output_dir: str | Path, seed: int = 0, time_episodes: int = 0, progress: bool = True,
+           rows: Sequence[str] | None = None) -> AgentTableResult:
+    """Table 1: CMA with graph / graph-select / graph-teleport / low-level actions (time_episodes 0: auto, < 0: no timing;
+    rows: the row ids to regenerate, None = all; claims needing other rows are listed as not run)."""
+    chosen = pick_rows(TABLE1_ROWS, rows, "Table 1")
+    runner, evals, times = _run(profile, output_dir, seed, chosen, time_episodes, progress)
+    table = _flag_columns(agent_table(chosen, evals, SPLITS, COLUMNS, _time_table(times)), TABLE1_FLAGS, ("select", "teleport"))
+    claims, missing = table1claims_of_rows({r.row: evals[(r.row, "val_unseen")] for r in chosen}, times, seed)
     return AgentTableResult(table, claims, missing, evals, times, dict(runner.timings))
 
 
-def table2(profile: str, output_dir: str | Path, seed: int = 0, time_episodes: int = 0, progress: bool = True) -> AgentTableResult:
-    """Table 2: CMA with low-level / fixed:D / fixed-select:D actions."""
-    runner, evals, times = _run(profile, output_dir, seed, TABLE2_ROWS, time_episodes, progress)
-    table = _flag_columns(agent_table(TABLE2_ROWS, evals, SPLITS, COLUMNS, _time_table(times)), TABLE2_FLAGS, ("select", "dist_m"))
-    claims, missing = table2claims_of_rows({r.row: evals[(r.row, "val_unseen")] for r in TABLE2_ROWS}, times, seed)
+def table2(profile: str, output_dir: str | Path, seed: int = 0, time_episodes: int = 0, progress: bool = True,
+           rows: Sequence[str] | None = None) -> AgentTableResult:
+    """Table 2: CMA with low-level / fixed:D / fixed-select:D actions (rows: as table1)."""
+    chosen = pick_rows(TABLE2_ROWS, rows, "Table 2")
+    runner, evals, times = _run(profile, output_dir, seed, chosen, time_episodes, progress)
+    table = _flag_columns(agent_table(chosen, evals, SPLITS, COLUMNS, _time_table(times)), TABLE2_FLAGS, ("select", "dist_m"))
+    claims, missing = table2claims_of_rows({r.row: evals[(r.row, "val_unseen")] for r in chosen}, times, seed)
     return AgentTableResult(table, claims, missing, evals, times, dict(runner.timings))
 
 
-def tableA1(profile: str, output_dir: str | Path, seed: int = 0, progress: bool = True) -> AgentTableResult:
-    """Table A1: CMA and VLN-BERT trained and evaluated on the raw MP3D-like vs the constructed graph."""
-    runner, evals, _ = _run(profile, output_dir, seed, TABLEA1_ROWS, -1, progress)
+def tableA1(profile: str, output_dir: str | Path, seed: int = 0, progress: bool = True,
+            rows: Sequence[str] | None = None) -> AgentTableResult:
+    """Table A1: CMA and VLN-BERT trained and evaluated on the raw MP3D-like vs the constructed graph (rows: as table1;
+    an agent without any chosen row is left out of the table)."""
+    chosen = pick_rows(TABLEA1_ROWS, rows, "Table A1")
+    runner, evals, _ = _run(profile, output_dir, seed, chosen, -1, progress)
     records = []
     for agent in ("CMA", "VLN-BERT"):
+        if not any(r.label == agent for r in chosen):
+            continue
         for split in SPLITS:
             rec: dict[str, Any] = {"agent": agent, "val": split.replace("val_", "")}
             for graph in ("mp3d", "habitat"):
-                stats = evals[(f"{agent}:{graph}", split)]
+                stats = evals.get((f"{agent}:{graph}", split), {})
                 rec.update({f"{graph}_{c}": v for c, v in row_metrics(stats, TABLEA1_COLUMNS).items()})
                 rec[f"{graph}_episodes"] = len(stats)
             records.append(rec)

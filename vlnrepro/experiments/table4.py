@@ -16,7 +16,8 @@ from typing import Any, Mapping, Sequence
 import pandas as pd
 
 from vlnrepro.config import load_profile
-from vlnrepro.experiments.agent_tables import AgentRunner, Row, above, agent_table, auto_count, better, contrast, row_metrics
+from vlnrepro.experiments.agent_tables import (AgentRunner, Row, above, agent_table, auto_count, better, contrast, pick_rows,
+                                                  row_metrics)
 from vlnrepro.experiments.claims import bootstrap_claim
 from vlnrepro.experiments.results import Claim
 
@@ -68,14 +69,7 @@ class Table4Result:
 
 def select_rows(ids: Sequence[str] | None) -> tuple[Row, ...]:
     """The rows named by id (None / empty = all), in table order; ValueError for an unknown id."""
-    if not ids:
-        return ALL_ROWS
-    known = {r.row: r for r in ALL_ROWS}
-    unknown = [i for i in ids if str(i) not in known]
-    if unknown:
-        raise ValueError(f"Table 4 rows {unknown}: known rows are {list(known)}")
-    wanted = {str(i) for i in ids}
-    return tuple(r for r in ALL_ROWS if r.row in wanted)
+    return pick_rows(ALL_ROWS, ids, "Table 4")
 
 
 def table4_claims(evals: Mapping[str, Mapping[str, Any]], seed: int = 0) -> tuple[list[Claim], list[str]]:

@@ -1,0 +1,61 @@
+"""Tables 1, 2 and A1 regenerate a chosen subset of their rows (the notebooks' `rows` parameter)."""
+
+import numpy as np
+import pytest
+
+from vlnrepro.experiments import r2r_tables as rt
+from vlnrepro.experiments.agent_tables import pick_rows
+
+
+def _stats(success):
+    """Per-episode stats {id: {...}} of a success array."""
+    return {str(i): {"success": float(s), "spl": float(s), "distance_to_goal": 1.0, "path_length": 8.0, "ndtw": 0.5,
+                     "oracle_success": float(s), "sdtw": 0.0} for i, s in enumerate(success)}
+
+
+class _FakeRunner:
+    """Stands in for AgentRunner: records which rows were regenerated, returns fixed per-episode stats."""
+
+    regenerated: list[str] = []
+
+    def __init__(self, profile, output_dir, seed=0, progress=True):
+        self.timings = {}
+
+    def regenerate(self, rows, splits, time_split="", time_episodes=0):
+        _FakeRunner.regenerated = [r.row for r in rows]
+        rng = np.random.default_rng(0)
+        evals = {(r.row, s): _stats(rng.random(50) < (0.6 if r.row in ("1", "2") else 0.2)) for r in rows for s in splits}
+        return evals, {}
+
+
+def test_pick_rows_keeps_table_order_and_names_the_table():
+    assert [r.row for r in pick_rows(rt.TABLE1_ROWS, ["3", "1"], "Table 1")] == ["1", "3"]
+    assert pick_rows(rt.TABLE1_ROWS, None, "Table 1") == rt.TABLE1_ROWS
+    with pytest.raises(ValueError, match="Table 2 rows \\['9'\\]"):
+        pick_rows(rt.TABLE2_ROWS, ["9"], "Table 2")
+
+
+def test_table1_subset_regenerates_only_its_rows_and_lists_the_claims_it_cannot_judge(monkeypatch):
+    monkeypatch.setattr(rt, "AgentRunner", _FakeRunner)
+    res = rt.table1("smoke", "unused", rows=["1", "2", "3"], time_episodes=-1)
+    assert _FakeRunner.regenerated == ["1", "2", "3"]
+    assert list(res.table["row"]) == ["1", "2", "3"] and list(res.table["teleport"]) == [1, 0, 1]
+    assert [c.id for c in res.claims] == ["T1.close"]
+    assert any(m.startswith("T1.select (needs rows 4)") for m in res.not_run)
+    assert any(m.startswith("T1.time") for m in res.not_run)
+
+
+def test_tableA1_subset_leaves_out_an_agent_without_rows(monkeypatch):
+    monkeypatch.setattr(rt, "AgentRunner", _FakeRunner)
+    res = rt.tableA1("smoke", "unused", rows=["CMA:mp3d", "CMA:habitat"])
+    assert _FakeRunner.regenerated == ["CMA:mp3d", "CMA:habitat"]
+    assert list(res.table["agent"]) == ["CMA", "CMA"] and set(res.table["val"]) == {"seen", "unseen"}
+    assert list(res.table["mp3d_episodes"]) == [50, 50]
+    assert not res.claims and res.not_run[0].startswith("A1.mp3d (needs rows VLN-BERT:mp3d, VLN-BERT:habitat)")
+
+
+def test_table2_subset(monkeypatch):
+    monkeypatch.setattr(rt, "AgentRunner", _FakeRunner)
+    res = rt.table2("smoke", "unused", rows=["5", "1"], time_episodes=-1)
+    assert _FakeRunner.regenerated == ["1", "5"] and list(res.table["dist_m"]) == [0.25, 0.25]
+    assert not res.claims and len(res.not_run) == 2
