@@ -153,6 +153,22 @@ def test_paired_comparison_of_released_format_files(tmp_path) -> None:
         compare_episode_files(a, tmp_path / "bad.json")
 
 
+def test_compare_command_prints_interval_and_verdict(tmp_path, capsys) -> None:
+    import json
+
+    from vlnrepro.__main__ import main
+
+    for name, rate in (("a.json", 4), ("b.json", 2)):
+        (tmp_path / name).write_text(json.dumps({str(i): {"success": float(i % rate == 0), "spl": 0.5} for i in range(400)}))
+    assert main(["compare", str(tmp_path / "a.json"), str(tmp_path / "b.json"), "--metric", "success", "--metric", "spl"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].startswith("success: B - A = +25.00 [") and out[0].endswith("B > A: held") and "400 shared episodes" in out[0]
+    assert out[1].startswith("spl: B - A = +0.00") and out[1].endswith("B > A: inconclusive")
+    (tmp_path / "bad.json").write_text(json.dumps({"1": {"success": "yes"}}))
+    assert main(["compare", str(tmp_path / "a.json"), str(tmp_path / "bad.json")]) == 1
+    assert "bad.json" in capsys.readouterr().err
+
+
 def test_sliding_variant_switches_only_the_motion_rule() -> None:
     from vlnrepro.training.world import RXR_AGENT, agent_of
 

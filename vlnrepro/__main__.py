@@ -1,5 +1,6 @@
 """Command line: `python -m vlnrepro reproduce ...` (notebooks), `train ...` (agents), `evaluate ...` (episode rollouts),
-`export-benchmark ...` (the benchmark as Habitat / VLN-CE files)."""
+`export-benchmark ...` (the benchmark as Habitat / VLN-CE files), `compare A B` (paired bootstrap of two per-episode
+result files)."""
 
 from __future__ import annotations
 
@@ -55,6 +56,33 @@ def _add_export(sub: argparse._SubParsersAction) -> None:
     ex.add_argument("--out", type=Path, required=True, help="output folder (scene_datasets/, datasets/, graphs/, export.json)")
     ex.add_argument("--seed", type=int, default=0, help="seed of the benchmark graphs and episodes")
     ex.add_argument("--cache-dir", type=Path, default=None, help="benchmark cache (default results/<profile>/cache, as the notebooks)")
+
+
+def _add_compare(sub: argparse._SubParsersAction) -> None:
+    """The `compare` sub-command's arguments."""
+    cp = sub.add_parser("compare", help="paired bootstrap of metric(B) - metric(A) over the episodes two stats_ep_ckpt_*.json share")
+    cp.add_argument("a", type=Path, help="per-episode stats file A (ours or the released DC-VLN / VLN-CE stats_ep_ckpt_*.json)")
+    cp.add_argument("b", type=Path, help="per-episode stats file B")
+    cp.add_argument("--metric", action="append", default=[], help="result-file key (repeatable; default success, spl, ndtw)")
+    cp.add_argument("--seed", type=int, default=0)
+
+
+def _compare(args: argparse.Namespace) -> int:
+    """Print B - A with its 95% interval and the verdict of 'B > A' per metric; errors are printed."""
+    from vlnrepro.io_utils import DataError
+    from vlnrepro.training.compare import compare_episode_files
+
+    for metric in args.metric or ["success", "spl", "ndtw"]:
+        try:
+            res = compare_episode_files(args.a, args.b, metric, seed=args.seed)
+        except (DataError, FileNotFoundError) as exc:
+            print(f"vlnrepro compare: error: {exc}", file=sys.stderr)
+            return 1
+        iv, scale = res.interval, 100.0 if metric in ("success", "spl", "ndtw", "sdtw", "oracle_success") else 1.0
+        print(f"{metric}: B - A = {iv.estimate * scale:+.2f} [{iv.lo * scale:+.2f}, {iv.hi * scale:+.2f}] "
+              f"({'points' if scale == 100.0 else 'units'}, 95%, {res.shared} shared episodes; only A {res.only_a}, only B {res.only_b}); "
+              f"B > A: {res.verdict}")
+    return 0
 
 
 def _reproduce(args: argparse.Namespace) -> int:
@@ -220,13 +248,14 @@ def main(argv: list[str] | None = None) -> int:
     _add_reproduce(sub)
     _add_evaluate(sub)
     _add_export(sub)
+    _add_compare(sub)
     from vlnrepro.training.cli import add_inference, add_train
 
     add_train(sub)
     add_inference(sub)
     args = parser.parse_args(argv)
     return {"reproduce": _reproduce, "evaluate": _evaluate, "train": _train, "inference": _inference,
-            "export-benchmark": _export_benchmark}[args.command](args)
+            "export-benchmark": _export_benchmark, "compare": _compare}[args.command](args)
 
 
 if __name__ == "__main__":
