@@ -205,3 +205,32 @@ def test_leaderboard_formats() -> None:
     assert [json.loads(x) for x in lines] == [{"instruction_id": 70, "path": [[0.0, 0.1, 0.2], [0.25, 0.1, 0.2]]}]
     with pytest.raises(ValueError, match="format"):
         result_files.leaderboard_text(preds, "csv")
+
+
+def test_benchmark_evaluate_runs_every_episode_unless_limited(tmp_path, monkeypatch) -> None:
+    import argparse
+
+    from vlnrepro.training import cli, trainer
+
+    limits: list[int] = []
+
+    class _World:
+        def __init__(self, *args, **kwargs):
+            pass
+
+        def tasks(self, split, tokens="words", limit=0):
+            limits.append(limit)
+            return []
+
+    def _evaluate_tasks(tasks, *args, **kwargs):
+        stats = {"steps_taken": 1, "distance_to_goal": 0.5, "success": 1.0, "oracle_success": 1.0, "path_length": 2.0,
+                 "collisions": 0, "spl": 1.0, "ndtw": 1.0, "sdtw": 1.0}
+        return {"1": stats}, {}, {"1": [{"position": [0.0, 0.0, 0.0], "heading": 0.0, "stop": True}]}
+
+    monkeypatch.setattr(cli, "World", _World)
+    monkeypatch.setattr(trainer, "evaluate_tasks", _evaluate_tasks)
+    base = dict(profile="smoke", agent="oracle", dataset="r2r", run=None, actions="lowlevel", eval_actions=None, seed=0,
+                split="val_unseen", out=tmp_path, observations=None)
+    cli.evaluate_benchmark(argparse.Namespace(**base))
+    cli.evaluate_benchmark(argparse.Namespace(**base, limit=5))
+    assert limits == [0, 5] and (tmp_path / "stats_ep_ckpt_val_unseen.json").exists()

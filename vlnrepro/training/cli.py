@@ -86,7 +86,7 @@ def evaluate_benchmark(args: argparse.Namespace) -> dict[str, Path]:
     eval_actions = args.eval_actions or args.actions or train_actions
     space = capped(action_space(eval_actions), action_cap(profile))
     predictor = world.predictor() if space.needs_predictor else None
-    tasks = world.tasks(args.split, tokens, profile.training.max_episodes_eval)
+    tasks = world.tasks(args.split, tokens, max(0, int(getattr(args, "limit", 0) or 0)))  # 0 = every episode of the split
     per_episode, _, predictions = evaluate_tasks(tasks, space, world, policy, predictor, profile.training.batch_size, dataset,
                                                  "network" if policy is not None else agent, args.seed)
     split = args.split if eval_actions == train_actions else f"{args.split}_{eval_actions}"
