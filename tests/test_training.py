@@ -234,3 +234,31 @@ def test_benchmark_evaluate_runs_every_episode_unless_limited(tmp_path, monkeypa
     cli.evaluate_benchmark(argparse.Namespace(**base))
     cli.evaluate_benchmark(argparse.Namespace(**base, limit=5))
     assert limits == [0, 5] and (tmp_path / "stats_ep_ckpt_val_unseen.json").exists()
+
+
+def test_permuted_instructions_never_keep_their_own_path() -> None:
+    from dataclasses import dataclass
+
+    import numpy as np
+
+    from vlnrepro.training.cli import permute_instructions
+
+    @dataclass(frozen=True)
+    class _Ep:
+        trajectory_id: int
+
+    @dataclass(frozen=True)
+    class _Task:
+        episode: _Ep
+        tokens: np.ndarray
+
+    tasks = [_Task(_Ep(i // 3), np.array([i])) for i in range(30)]  # 10 paths x 3 instructions, like the benchmark
+    for seed in range(20):
+        out = permute_instructions(tasks, seed)
+        donors = [int(t.tokens[0]) for t in out]
+        assert sorted(donors) == list(range(30))  # a permutation: every instruction used once
+        assert all(d // 3 != i // 3 for i, d in enumerate(donors))  # never the episode's own path
+        assert [t.episode for t in out] == [t.episode for t in tasks]
+    assert [int(t.tokens[0]) for t in permute_instructions(tasks, 3)] == [int(t.tokens[0]) for t in permute_instructions(tasks, 3)]
+    with pytest.raises(ValueError, match="two trajectories"):
+        permute_instructions(tasks[:3], 0)

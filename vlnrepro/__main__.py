@@ -43,6 +43,9 @@ def _add_evaluate(sub: argparse._SubParsersAction) -> None:
     ev.add_argument("--profile", default=None, choices=["smoke", "full", "paper"],
                     help="accept this profile's benchmark house ids (bench/<id>), generated with its house settings")
     ev.add_argument("--cache-dir", type=Path, default=None, help="benchmark house cache (default results/<profile>/cache/scenes)")
+    ev.add_argument("--permute-instructions", action="store_true",
+                    help="benchmark split: give every episode another path's instruction (seeded by --seed; split S_permuted), "
+                         "the wrong-instruction control of a trained run")
     ev.add_argument("--limit", type=int, default=0, metavar="N", help="benchmark split: evaluate its first N episodes only (default 0: all)")
     ev.add_argument("--observations", default=None, choices=["lattice", "exact"],
                     help="benchmark observations: feature-lattice lookup or exact render + encode (default: the profile's; "

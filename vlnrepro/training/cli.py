@@ -87,17 +87,44 @@ def evaluate_benchmark(args: argparse.Namespace) -> dict[str, Path]:
     space = capped(action_space(eval_actions), action_cap(profile))
     predictor = world.predictor() if space.needs_predictor else None
     tasks = world.tasks(args.split, tokens, max(0, int(getattr(args, "limit", 0) or 0)))  # 0 = every episode of the split
+    if getattr(args, "permute_instructions", False):
+        tasks = permute_instructions(tasks, args.seed)
     per_episode, _, predictions = evaluate_tasks(tasks, space, world, policy, predictor, profile.training.batch_size, dataset,
                                                  "network" if policy is not None else agent, args.seed)
     split = args.split if eval_actions == train_actions else f"{args.split}_{eval_actions}"
     if observations and observations != profile.training.observations:
         split = f"{split}_{observations}"  # e.g. stats_ckpt_val_unseen_exact.json beside the lattice-observation files
+    if getattr(args, "permute_instructions", False):
+        split = f"{split}_permuted"
     if not args.run:
         result_files.write_spec(out, {"agent": agent, "actions": eval_actions, "dataset": dataset, "profile": args.profile,
                                       "seed": args.seed, "split": args.split})
     paths = result_files.write_stats(out, split, per_episode)
     paths["predictions"] = result_files.write_predictions(out, split, predictions)
     return paths
+
+
+def permute_instructions(tasks: list[Any], seed: int = 0) -> list[Any]:
+    """The tasks with every episode given the instruction of another path's episode (a seeded permutation, repaired so
+    that no episode keeps an instruction of its own trajectory): the wrong-instruction control of a trained agent."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    traj = [t.episode.trajectory_id for t in tasks]
+    if len(set(traj)) < 2:
+        raise ValueError("permute_instructions: needs episodes of at least two trajectories")
+    donor = np.random.default_rng([int(seed), 13]).permutation(len(tasks))
+    for i in range(len(tasks)):
+        j = 0
+        while traj[donor[i]] == traj[i]:  # swap with a later (else earlier) slot whose donor suits both episodes
+            k = (i + 1 + j) % len(tasks)
+            if traj[donor[k]] != traj[i] and traj[donor[i]] != traj[k]:
+                donor[i], donor[k] = donor[k], donor[i]
+            j += 1
+            if j > len(tasks):
+                raise ValueError("permute_instructions: no derangement found")
+    return [replace(t, tokens=tasks[int(d)].tokens) for t, d in zip(tasks, donor)]
 
 
 def evaluate_episode_file(args: argparse.Namespace) -> dict[str, Path]:
