@@ -15,29 +15,17 @@ from __future__ import annotations
 
 import argparse
 import copy
-import statistics
-import time
 from typing import Callable
 
 import numpy as np
 import torch
 from torch import nn
 
+from predictor import time_ms  # the sibling benchmark script's timer (benchmarks/ is on sys.path when run)
 from vlnrepro.encoders import RGBEncoder
 
 FOLDS = (("_conv_stem", "_bn0"), ("_conv_head", "_bn1"))
 BLOCK_FOLDS = (("_expand_conv", "_bn0"), ("_depthwise_conv", "_bn1"), ("_project_conv", "_bn2"))
-
-
-def time_ms(fn: Callable[[], object], repeats: int) -> float:
-    """Median wall time of fn() in milliseconds after one warm-up call."""
-    fn()
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        times.append((time.perf_counter() - t) * 1000.0)
-    return statistics.median(times)
 
 
 def fold_batchnorm(conv: nn.Conv2d, bn: nn.BatchNorm2d) -> None:
@@ -98,8 +86,8 @@ def main(argv: list[str] | None = None) -> None:
         diff = float((outputs[name] - ref).abs().max())
         print(f"{name:18s} {ms / args.panoramas:14.1f} {base / ms:9.2f} {diff:11.2e}")
     print(f"BENCH rgb_panorama_ms={base / args.panoramas:.2f} ms")
-    for name, key in (("inference_mode", "inference_mode"), ("channels_last", "channels_last"), ("fold_bn", "fold_bn")):
-        print(f"BENCH rgb_{key}_ratio={base / timings[name]:.3f} x")
+    for name in ("inference_mode", "channels_last", "fold_bn"):
+        print(f"BENCH rgb_{name}_ratio={base / timings[name]:.3f} x")
     print(f"BENCH rgb_fold_bn_maxdiff={float((outputs['fold_bn'] - ref).abs().max()):.2e} abs")
 
 

@@ -73,16 +73,18 @@ def _add_compare(sub: argparse._SubParsersAction) -> None:
 
 def _compare(args: argparse.Namespace) -> int:
     """Print B - A with its 95% interval and the verdict of 'B > A' per metric; errors are printed."""
+    from vlnrepro.experiments.agent_tables import METRICS
     from vlnrepro.io_utils import DataError
     from vlnrepro.training.compare import compare_episode_files
 
+    rates = {key for key, scale in METRICS.values() if scale == 100.0}  # fractions printed in points, as the tables do
     for metric in args.metric or ["success", "spl", "ndtw"]:
         try:
             res = compare_episode_files(args.a, args.b, metric, seed=args.seed)
         except (DataError, FileNotFoundError) as exc:
             print(f"vlnrepro compare: error: {exc}", file=sys.stderr)
             return 1
-        iv, scale = res.interval, 100.0 if metric in ("success", "spl", "ndtw", "sdtw", "oracle_success") else 1.0
+        iv, scale = res.interval, 100.0 if metric in rates else 1.0
         print(f"{metric}: B - A = {iv.estimate * scale:+.2f} [{iv.lo * scale:+.2f}, {iv.hi * scale:+.2f}] "
               f"({'points' if scale == 100.0 else 'units'}, 95%, {res.shared} shared episodes; only A {res.only_a}, only B {res.only_b}); "
               f"B > A: {res.verdict}")

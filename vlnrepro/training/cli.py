@@ -87,14 +87,15 @@ def evaluate_benchmark(args: argparse.Namespace) -> dict[str, Path]:
     space = capped(action_space(eval_actions), action_cap(profile))
     predictor = world.predictor() if space.needs_predictor else None
     tasks = world.tasks(args.split, tokens, max(0, int(getattr(args, "limit", 0) or 0)))  # 0 = every episode of the split
-    if getattr(args, "permute_instructions", False):
+    permuted = bool(getattr(args, "permute_instructions", False))
+    if permuted:
         tasks = permute_instructions(tasks, args.seed)
     per_episode, _, predictions = evaluate_tasks(tasks, space, world, policy, predictor, profile.training.batch_size, dataset,
                                                  "network" if policy is not None else agent, args.seed)
     split = args.split if eval_actions == train_actions else f"{args.split}_{eval_actions}"
     if observations and observations != profile.training.observations:
         split = f"{split}_{observations}"  # e.g. stats_ckpt_val_unseen_exact.json beside the lattice-observation files
-    if getattr(args, "permute_instructions", False):
+    if permuted:
         split = f"{split}_permuted"
     if not args.run:
         result_files.write_spec(out, {"agent": agent, "actions": eval_actions, "dataset": dataset, "profile": args.profile,
