@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import json
 import math
 
 import matplotlib
@@ -124,6 +125,21 @@ def test_pipeline_end_to_end_then_fully_cached(sources, tmp_path, monkeypatch) -
     again = run_table3(sources, TRAIN, tmp_path, seed=0, cfg=CFG, progress=False, seeds=[0, 1])
     assert calls == {"train": 0, "data": 0}
     pd.testing.assert_frame_equal(again.table, table)
+
+    # the agents' predictor: the predictor-only path reuses the notebook's cache entries and exports the same files
+    nb = pipeline.export_agent_predictor(result, tmp_path / "nb")
+    only = pipeline.train_agent_predictor(sources, TRAIN, tmp_path, 0, tmp_path / "only", CFG, progress=False)
+    assert calls == {"train": 0, "data": 0}
+    fresh = pipeline.train_agent_predictor(sources, TRAIN, tmp_path / "cold", 0, tmp_path / "fresh", CFG, progress=False)
+    assert calls == {"train": 1, "data": 2}  # from scratch: the fit and calib houses (not val-unseen), one training run
+    info = lambda folder: {k: v for k, v in json.loads((folder / "predictor.json").read_text()).items()  # noqa: E731
+                           if k != "model_sha256"}  # a digest of the file, whose zip records carry the temp file's name
+    weights = torch.load(nb / "predictor.pt", weights_only=False)
+    for folder in (only, fresh):
+        assert info(folder) == info(nb)
+        other = torch.load(folder / "predictor.pt", weights_only=False)
+        assert other["model_cfg"] == weights["model_cfg"] and other["kind"] == weights["kind"] == "transformer"
+        assert all(torch.equal(other["state_dict"][k], v) for k, v in weights["state_dict"].items())
 
     fig, axes = plt.subplots(5, 1, figsize=(6, 12))
     pipeline.plot_topdown_waypoints(axes[0], result, "val_unseen", 0)

@@ -1,5 +1,6 @@
 """Command line: `python -m vlnrepro reproduce ...` (notebooks), `train ...` (agents), `evaluate ...` (episode rollouts),
-`export-benchmark ...` (the benchmark as Habitat / VLN-CE files), `compare A B` (paired bootstrap of two per-episode
+`export-benchmark ...` (the benchmark as Habitat / VLN-CE files), `export-predictor` (only the agents' predictor
+of notebook 03), `compare A B` (paired bootstrap of two per-episode
 result files)."""
 
 from __future__ import annotations
@@ -69,6 +70,25 @@ def _add_compare(sub: argparse._SubParsersAction) -> None:
     cp.add_argument("b", type=Path, help="per-episode stats file B")
     cp.add_argument("--metric", action="append", default=[], help="result-file key (repeatable; default success, spl, ndtw)")
     cp.add_argument("--seed", type=int, default=0)
+
+
+def _add_export_predictor(sub: argparse._SubParsersAction) -> None:
+    """The `export-predictor` sub-command's arguments."""
+    ep = sub.add_parser("export-predictor", help="train and export only the agents' waypoint predictor (notebook 03's Transformer, "
+                                                 "first seed, calibrated NMS) to results/<profile>/cache/predictor")
+    ep.add_argument("--profile", default="full", choices=["smoke", "full", "paper"])
+    ep.add_argument("--seed", type=int, default=None, help="default: the profile's seed")
+
+
+def _export_predictor(args: argparse.Namespace) -> int:
+    """Train (or load from the run cache) the agents' predictor and export it; print where."""
+    from vlnrepro.config import load_profile
+    from vlnrepro.experiments.table3 import agent_predictor
+
+    profile = load_profile(args.profile)
+    path = agent_predictor(profile, Path("results") / profile.name, profile.seed if args.seed is None else args.seed)
+    print(f"predictor: {path}")
+    return 0
 
 
 def _compare(args: argparse.Namespace) -> int:
@@ -255,13 +275,15 @@ def main(argv: list[str] | None = None) -> int:
     _add_evaluate(sub)
     _add_export(sub)
     _add_compare(sub)
+    _add_export_predictor(sub)
     from vlnrepro.training.cli import add_inference, add_train
 
     add_train(sub)
     add_inference(sub)
     args = parser.parse_args(argv)
     return {"reproduce": _reproduce, "evaluate": _evaluate, "train": _train, "inference": _inference,
-            "export-benchmark": _export_benchmark, "compare": _compare}[args.command](args)
+            "export-benchmark": _export_benchmark, "compare": _compare,
+            "export-predictor": _export_predictor}[args.command](args)
 
 
 if __name__ == "__main__":

@@ -588,14 +588,47 @@ AGENT_PREDICTOR_KIND = "transformer"  # the paper's agents use its Transformer p
 
 def export_agent_predictor(result: Table3Result, folder: str | Path) -> Path:
     """Export the Transformer of the first training seed with its calibrated NMS for the agents (predictor.api)."""
+    kind = AGENT_PREDICTOR_KIND
+    return _export(folder, result.models[kind], result.records[kind], result.nms[kind], result.seeds[0], len(result.datasets["fit"]))
+
+
+def _export(folder: str | Path, model: nn.Module, record: Mapping[str, Any], nms_cfg: NMSConfig, seed: int, n_fit: int) -> Path:
+    """Write the agents' predictor (model, its NMS, provenance) the same way whichever entry point trained it."""
     from vlnrepro.predictor.api import export_predictor
 
-    kind = AGENT_PREDICTOR_KIND
-    rec = result.records[kind]
-    model_cfg = PredictorModelConfig.from_dict(rec["spec"]["cfg"]["model"])
-    provenance = {"seed": result.seeds[0], "best_epoch": rec.get("best_epoch"), "train_spec_hash": rec.get("spec_hash"),
-                  "train_nodes": len(result.datasets["fit"]), "notebook": NOTEBOOK}
-    return export_predictor(folder, result.models[kind], kind, model_cfg, result.nms[kind], provenance)
+    model_cfg = PredictorModelConfig.from_dict(record["spec"]["cfg"]["model"])
+    provenance = {"seed": seed, "best_epoch": record.get("best_epoch"), "train_spec_hash": record.get("spec_hash"),
+                  "train_nodes": n_fit, "notebook": NOTEBOOK}
+    return export_predictor(folder, model, AGENT_PREDICTOR_KIND, model_cfg, nms_cfg, provenance)
+
+
+def agent_predictor(profile: Profile | str, output_dir: str | Path, seed: int, cfg: Table3Config = Table3Config(),
+                    progress: bool = True) -> Path:
+    """Only what the agents need of notebook 03, exported to <output_dir>/cache/predictor (see train_agent_predictor)."""
+    prof = load_profile(profile) if isinstance(profile, str) else profile
+    cache_dir = Path(output_dir) / "cache"
+    with torch_threads(cfg.num_threads):
+        sources = benchmark_sources(prof, cache_dir, seed, cfg)
+    train_cfg = PredictorTrainConfig.from_profile(prof, sources.dims["rgb"], sources.dims["depth"])
+    return train_agent_predictor(sources, train_cfg, cache_dir, seed, cache_dir / "predictor", cfg, progress)
+
+
+def train_agent_predictor(sources: Table3Sources, train_cfg: PredictorTrainConfig, cache_dir: str | Path, seed: int,
+                          folder: str | Path, cfg: Table3Config = Table3Config(), progress: bool = True) -> Path:
+    """The fit + calibration data, the Transformer of training seed `seed` and its NMS calibration, exported to
+    `folder`: the same run-cache entries as run_table3 (each reuses the other's), so the export equals the one
+    table3() writes, without the other models, the other seeds and val-unseen."""
+    runs = RunCache(Path(cache_dir) / "runs")
+    with torch_threads(cfg.num_threads):
+        fit = split_data(sources, "fit", cfg, runs, seed, progress)
+        if fit is None:
+            raise ValueError("train_agent_predictor: no training graphs (sources.graphs['fit'] is empty)")
+        calib = split_data(sources, "calib", cfg, runs, seed, progress)
+        models, records = train_all([AGENT_PREDICTOR_KIND], [seed], fit, calib, train_cfg, runs, progress)
+        model, record = models[(AGENT_PREDICTOR_KIND, seed)], records[(AGENT_PREDICTOR_KIND, seed)]
+        calib_hm = WaypointPredictor(model, cfg.nms).heatmaps({"rgb": calib.rgb, "depth": calib.depth}) if calib is not None else None
+        nms_cfg, _ = calibrate(calib_hm, calib, cfg)
+    return _export(folder, model, record, nms_cfg, seed, len(fit))
 
 
 def table_notes(result: Table3Result) -> str:
