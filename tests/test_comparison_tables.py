@@ -194,12 +194,23 @@ def test_table5_pipeline_assembles_rows(monkeypatch):
     _FakeRunner.stats = {(r, s): _stats(v) for s in ct.TABLE5_SPLITS for r, v in (("5", base), ("4", win), ("9", win))}
     _FakeRunner.calls = []
     monkeypatch.setattr(ct, "AgentRunner", _FakeRunner)
+    monkeypatch.setattr(ct, "write_inference", lambda runner, row, split, fmt: f"{row.run_id(0)}/inference_{split}_{fmt}.json")
     res = ct.table5("smoke", "unused")
     assert list(res.table["method"]) == ["VLN-CE", "Ours (CMA)", "Ours (VLN-BERT)", "LAW", "SASRA", "Waypoint Models"]
     assert list(res.table["test_episodes"][:3]) == [60, 60, 60]
     assert {c[1] for c in _FakeRunner.calls} == {"r2r-cma-lowlevel-s0", "r2r-cma-predictor-aug-s0", "r2r-vlnbert-predictor-aug-s0"}
     assert {c.id for c in res.claims} == {"T5.sota", "T5.bert"} and not res.not_run
     assert "t5_test_sr_4" in res.figures("t5", ct.TABLE5_SPLITS)
+    assert res.files == {r: f"{run}/inference_test_r2r.json" for r, run in (("5", "r2r-cma-lowlevel-s0"), ("4", "r2r-cma-predictor-aug-s0"),
+                                                                              ("9", "r2r-vlnbert-predictor-aug-s0"))}
+    # a subset of the rows (the notebook's `rows`): only those run; the claims that need the others are listed
+    _FakeRunner.calls = []
+    part = ct.table5("smoke", "unused", rows=["4"])
+    assert {c[1] for c in _FakeRunner.calls} == {"r2r-cma-predictor-aug-s0"} and set(part.files) == {"4"}
+    assert list(part.table["method"]) == ["Ours (CMA)", "LAW", "SASRA", "Waypoint Models"] and not part.claims
+    assert sorted(m.split(" ")[0] for m in part.not_run) == ["T5.bert", "T5.sota"]
+    with pytest.raises(ValueError, match="Table 5 rows"):
+        ct.table5("smoke", "unused", rows=["1"])
 
 
 def test_table6_and_a2_pipelines_run_every_rxr_row(monkeypatch):
@@ -226,6 +237,14 @@ def test_table6_and_a2_pipelines_run_every_rxr_row(monkeypatch):
     assert list(a2.table["agent"]) == ["CMA", "VLN-BERT", "oracle"] and not a2.not_run
     assert [c.id for c in a2.claims] == ["A2.slide"] and a2.claims[0].verdict() == "held"
     assert a2.table.iloc[0]["slide_episodes"] == 40 and a2.table.iloc[0]["slide_escapes"] == 0
+    _FakeRunner.calls = []
+    part = ct.table6("smoke", "unused", rows=["cma", "oracle:predictor"])
+    assert {c[1] for c in _FakeRunner.calls} == {"rxr-cma-predictor-aug-s0", "rxr-oracle-predictor-s0"}
+    assert set(part.files) == {"cma"} and not part.claims and part.not_run[0].startswith("T6.sota")
+    _FakeRunner.calls = []
+    part = ct.tableA2("smoke", "unused", rows=["CMA:noslide", "CMA:slide"])
+    assert {c[1] for c in _FakeRunner.calls} == {"rxr-cma-predictor-aug-s0", "rxr-cma-predictor-aug-sliding-s0"}
+    assert not part.claims and part.not_run[0].startswith("A2.slide")
 
 
 def test_table6_pipeline_reports_rows_a_profile_cannot_feed(monkeypatch):
@@ -264,3 +283,8 @@ def test_write_rxr_inference_from_the_run_folder(tmp_path):
     a2_slide = {r.row: r for r in ct.TABLEA2_ROWS}["CMA:slide"]
     doc = json.loads(ct.write_rxr_inference(runner, a2_slide, "test").read_text())
     assert doc["instruction_id"] == 5 and worlds[-1] == ("rxr", True)
+    # the R2R format (Table 5): {episode_id: [{position, heading, stop}]}, read back with plain json
+    r2r = ct.write_inference(runner, ct.TABLE5_ROWS[1], "test", "r2r")
+    assert r2r == tmp_path / "inference_test_r2r.json"
+    doc = json.loads(r2r.read_text())
+    assert list(doc) == ["5"] and [e["stop"] for e in doc["5"]] == [False, True] and doc["5"][1]["position"] == [1.0, 0.0, 0.5]

@@ -22,7 +22,7 @@ import numpy as np
 import pandas as pd
 
 from vlnrepro.config import Profile, load_profile
-from vlnrepro.experiments.agent_tables import AgentRunner, Row, agent_table, better, contrast, row_metrics
+from vlnrepro.experiments.agent_tables import AgentRunner, Row, agent_table, better, contrast, pick_rows, row_metrics
 from vlnrepro.experiments.claims import bootstrap_claim
 from vlnrepro.experiments.r2r_tables import claims_of_rows
 from vlnrepro.experiments.results import Claim
@@ -51,6 +51,7 @@ TABLE6_METHODS = {"vlnce": "VLN-CE", "cma": "Ours (CMA)", "vlnbert": "Ours (VLN-
 TABLE6_CONTROLS: tuple[Row, ...] = tuple(Row(f"oracle:{a}", "oracle", a, dataset="rxr", group="control", label="oracle")
                                          for a in ("predictor", "lowlevel"))
 INFERENCE_FILE = "inference_{split}_rxr.jsonl"  # VLN-CE's RxR leaderboard format, in the run folder
+R2R_INFERENCE_FILE = "inference_{split}_r2r.json"  # VLN-CE's R2R leaderboard format, in the run folder (Table 5)
 
 # ---------------------------------------------------------------------------------------------------- Table A2
 TABLEA2_NOTEBOOK = "tableA2_rxr_sliding"
@@ -194,16 +195,24 @@ def missing_splits(profile: Profile, splits: Sequence[str]) -> list[str]:
 
 # ---------------------------------------------------------------------------------------------------- inference file
 def write_rxr_inference(runner: AgentRunner, row: Row, split: str) -> Path:
-    """The row's evaluation trajectories of a split (its predictions file) in VLN-CE's RxR leaderboard format
-    (result_files.leaderboard_text, as `python -m vlnrepro inference --format rxr` writes it), written atomically as
-    <run folder>/inference_<split>_rxr.jsonl."""
+    """The row's evaluation trajectories of a split in VLN-CE's RxR leaderboard format: <run folder>/inference_<split>_rxr.jsonl."""
+    return write_inference(runner, row, split, "rxr")
+
+
+def write_inference(runner: AgentRunner, row: Row, split: str, fmt: str) -> Path:
+    """The row's evaluation trajectories of a split (its predictions file) in one of VLN-CE's leaderboard formats
+    (result_files.leaderboard_text, as `python -m vlnrepro inference --format FMT` writes it), written atomically as
+    <run folder>/inference_<split>_rxr.jsonl (rxr) or inference_<split>_r2r.json (r2r)."""
     from vlnrepro.training import result_files
 
     out = runner.run_dir(row)
     predictions = result_files.read_predictions(out, row.split_name(split))
-    tasks = runner.world(row.dataset, None, row.sliding).tasks(split)
-    ids = {str(t.episode.episode_id): t.episode.instruction_extra.get("instruction_id", t.episode.episode_id) for t in tasks}
-    return atomic_write_text(out / INFERENCE_FILE.format(split=split), result_files.leaderboard_text(predictions, "rxr", ids))
+    ids = None
+    if fmt == "rxr":
+        tasks = runner.world(row.dataset, None, row.sliding).tasks(split)
+        ids = {str(t.episode.episode_id): t.episode.instruction_extra.get("instruction_id", t.episode.episode_id) for t in tasks}
+    name = (INFERENCE_FILE if fmt == "rxr" else R2R_INFERENCE_FILE).format(split=split)
+    return atomic_write_text(out / name, result_files.leaderboard_text(predictions, fmt, ids))
 
 
 # ---------------------------------------------------------------------------------------------------- pipelines
@@ -221,33 +230,40 @@ def _evaluate(runner: AgentRunner, rows: Sequence[Row], splits: Sequence[str], e
     return evals
 
 
-def table5(profile: str, output_dir: str | Path, seed: int = 0, progress: bool = True) -> ComparisonResult:
+def table5(profile: str, output_dir: str | Path, seed: int = 0, progress: bool = True,
+           rows: Sequence[str] | None = None) -> ComparisonResult:
     """Table 5: low-level CMA (VLN-CE), CMA and VLN-BERT predictor-aug (Table 4's runs) on R2R val_seen / val_unseen /
-    test; the paper's other methods as paper-only lines; T5.* claims on test."""
+    test; the paper's other methods as paper-only lines; T5.* claims on test; the test trajectories of the rows in
+    VLN-CE's R2R leaderboard format in their run folders. rows: Table 4 row ids ("5", "4", "9") to regenerate
+    (None = all); claims whose rows are missing are listed in not_run."""
     from vlnrepro.experiments.paper import paper_table
 
+    picked = pick_rows(TABLE5_ROWS, rows, "Table 5")
     runner = AgentRunner(load_profile(profile), output_dir, seed, progress)
-    evals = _evaluate(runner, TABLE5_ROWS, TABLE5_SPLITS)
-    table = with_methods(agent_table(TABLE5_ROWS, evals, TABLE5_SPLITS, TABLE5_COLUMNS), TABLE5_METHODS)
+    evals = _evaluate(runner, picked, TABLE5_SPLITS)
+    files = {r.row: str(write_inference(runner, r, "test", "r2r")) for r in picked if evals.get((r.row, "test"))}
+    table = with_methods(agent_table(picked, evals, TABLE5_SPLITS, TABLE5_COLUMNS), TABLE5_METHODS)
     table = add_paper_only(table, paper_table("table5"), TABLE5_METHODS)
     claims, missing = table5_claims(_have(evals, "test"), seed)
-    return ComparisonResult(table, claims, missing, evals, dict(runner.timings))
+    return ComparisonResult(table, claims, missing, evals, dict(runner.timings), files)
 
 
-def table6(profile: str, output_dir: str | Path, seed: int = 0, controls: bool = True, progress: bool = True) -> ComparisonResult:
+def table6(profile: str, output_dir: str | Path, seed: int = 0, controls: bool = True, progress: bool = True,
+           rows: Sequence[str] | None = None) -> ComparisonResult:
     """Table 6: low-level CMA (VLN-CE), CMA and VLN-BERT predictor-aug trained on the RxR benchmark, on RxR val_unseen and
     test (+ the RxR oracles as controls); T6.sota on test; the test trajectories of trained rows in the RxR leaderboard
-    format in their run folders. Rows the profile's RxR benchmark cannot feed are listed in not_run with the reason."""
+    format in their run folders. Rows the profile's RxR benchmark cannot feed are listed in not_run with the reason.
+    rows: row ids to regenerate (None = all, controls included when `controls`)."""
     from vlnrepro.experiments.paper import paper_table
 
     prof = load_profile(profile)
     runner = AgentRunner(prof, output_dir, seed, progress)
-    rows = TABLE6_ROWS + (TABLE6_CONTROLS if controls else ())
+    rows = pick_rows(TABLE6_ROWS + (TABLE6_CONTROLS if controls else ()), rows, "Table 6")
     blocked = rxr_blockers(prof, rows, TABLE6_SPLITS)
     splits = [s for s in TABLE6_SPLITS if s not in missing_splits(prof, TABLE6_SPLITS)]
     evals = _evaluate(runner, [r for r in rows if r.row not in blocked], splits)
-    files = {r.row: str(write_rxr_inference(runner, r, "test")) for r in TABLE6_ROWS
-             if r.row not in blocked and r.trained and evals.get((r.row, "test"))}
+    files = {r.row: str(write_rxr_inference(runner, r, "test")) for r in rows
+             if r.group != "control" and r.row not in blocked and r.trained and evals.get((r.row, "test"))}
     table = with_methods(agent_table(rows, evals, TABLE6_SPLITS, TABLE6_COLUMNS), TABLE6_METHODS)
     table = add_paper_only(table, paper_table("table6"), TABLE6_METHODS)
     claims, missing = table6_claims(_have(evals, "test"), seed)
@@ -281,13 +297,15 @@ def tableA2_table(evals: Mapping[tuple[str, str], Mapping[str, Any]], split: str
     return pd.DataFrame.from_records(records)
 
 
-def tableA2(profile: str, output_dir: str | Path, seed: int = 0, controls: bool = True, progress: bool = True) -> ComparisonResult:
+def tableA2(profile: str, output_dir: str | Path, seed: int = 0, controls: bool = True, progress: bool = True,
+            rows: Sequence[str] | None = None) -> ComparisonResult:
     """Table A2: CMA and VLN-BERT (predictor-aug) on RxR val_unseen without sliding (Table 6's runs) and with sliding
     (the `sliding` variant runs; + the RxR oracle with predicted waypoints, both ways, as a control); how often the
-    deadlock escape fired; A2.slide. Rows the profile's RxR benchmark cannot feed are listed in not_run with the reason."""
+    deadlock escape fired; A2.slide. Rows the profile's RxR benchmark cannot feed are listed in not_run with the reason.
+    rows: row ids to regenerate (None = all, controls included when `controls`)."""
     prof = load_profile(profile)
     runner = AgentRunner(prof, output_dir, seed, progress)
-    rows = TABLEA2_ROWS + (TABLEA2_CONTROLS if controls else ())
+    rows = pick_rows(TABLEA2_ROWS + (TABLEA2_CONTROLS if controls else ()), rows, "Table A2")
     blocked = rxr_blockers(prof, rows, ("val_unseen",))
     evals = _evaluate(runner, [r for r in rows if r.row not in blocked], ("val_unseen",), extras=True)
     claims, missing = tableA2_claims(_have(evals, "val_unseen"), seed)
