@@ -264,16 +264,21 @@ def calibrate(heatmaps: np.ndarray | None, data: PredictorData | None, cfg: Tabl
     return replace(cfg.nms, threshold=best), table
 
 
+def calibrate_model(model: nn.Module, calib: PredictorData | None, cfg: Table3Config
+                    ) -> tuple[WaypointPredictor, np.ndarray | None, NMSConfig, pd.DataFrame | None]:
+    """A model's predictor, its heatmaps on the calibration data (None without it) and its calibrated NMS + table."""
+    pred = WaypointPredictor(model, cfg.nms)
+    calib_hm = pred.heatmaps({"rgb": calib.rgb, "depth": calib.depth}) if calib is not None else None
+    return (pred, calib_hm, *calibrate(calib_hm, calib, cfg))
+
+
 def evaluate_models(models: Mapping[Any, nn.Module], datasets: Mapping[str, PredictorData | None], houses: Houses,
                     cfg: Table3Config) -> dict[str, Any]:
     """Calibrate each model (key: kind or (kind, seed)) on 'calib', evaluate on the EVAL_SPLITS: nms configs,
     heatmaps, per-node frames, summaries, keyed by (model key, split)."""
     out: dict[str, Any] = {"nms": {}, "calibration": {}, "heatmaps": {}, "per_node": {}, "summary": {}}
     for key, model in tqdm(models.items(), desc="evaluate predictors", leave=False):
-        pred = WaypointPredictor(model, cfg.nms)
-        calib = datasets.get("calib")
-        calib_hm = pred.heatmaps({"rgb": calib.rgb, "depth": calib.depth}) if calib is not None else None
-        nms_cfg, table = calibrate(calib_hm, calib, cfg)
+        pred, calib_hm, nms_cfg, table = calibrate_model(model, datasets.get("calib"), cfg)
         out["nms"][key], out["calibration"][key] = nms_cfg, table
         for split in ["calib", *EVAL_SPLITS.values()]:
             data = datasets.get(split)
@@ -626,8 +631,7 @@ def train_agent_predictor(sources: Table3Sources, train_cfg: PredictorTrainConfi
         calib = split_data(sources, "calib", cfg, runs, seed, progress)
         models, records = train_all([AGENT_PREDICTOR_KIND], [seed], fit, calib, train_cfg, runs, progress)
         model, record = models[(AGENT_PREDICTOR_KIND, seed)], records[(AGENT_PREDICTOR_KIND, seed)]
-        calib_hm = WaypointPredictor(model, cfg.nms).heatmaps({"rgb": calib.rgb, "depth": calib.depth}) if calib is not None else None
-        nms_cfg, _ = calibrate(calib_hm, calib, cfg)
+        nms_cfg = calibrate_model(model, calib, cfg)[2]
     return _export(folder, model, record, nms_cfg, seed, len(fit))
 
 
