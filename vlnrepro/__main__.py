@@ -10,11 +10,13 @@ import json
 import sys
 from pathlib import Path
 
+from vlnrepro.config import PROFILES
+
 
 def _add_reproduce(sub: argparse._SubParsersAction) -> None:
     """The `reproduce` sub-command's arguments."""
     rep = sub.add_parser("reproduce", help="regenerate tables and figures by running the notebooks")
-    rep.add_argument("--profile", default="full", choices=["smoke", "full", "paper"])
+    rep.add_argument("--profile", default="full", choices=PROFILES)
     rep.add_argument("--only", nargs="+", default=[], metavar="NAME", help="notebook stems or prefixes")
     rep.add_argument("--data-root", default="../shared/data")
     rep.add_argument("--seed", type=int, default=None)
@@ -41,7 +43,7 @@ def _add_evaluate(sub: argparse._SubParsersAction) -> None:
     ev.add_argument("--seed", type=int, default=0)
     ev.add_argument("--max-steps", type=int, default=None, help="low-level action limit per episode (default 500)")
     ev.add_argument("--navmesh-cell", type=float, default=None, help="navigability grid cell, metres (default: the profile's, else 0.05)")
-    ev.add_argument("--profile", default=None, choices=["smoke", "full", "paper"],
+    ev.add_argument("--profile", default=None, choices=PROFILES,
                     help="accept this profile's benchmark house ids (bench/<id>), generated with its house settings")
     ev.add_argument("--cache-dir", type=Path, default=None, help="benchmark house cache (default results/<profile>/cache/scenes)")
     ev.add_argument("--permute-instructions", action="store_true",
@@ -57,7 +59,7 @@ def _add_export(sub: argparse._SubParsersAction) -> None:
     """The `export-benchmark` sub-command's arguments."""
     ex = sub.add_parser("export-benchmark", help="write the profile's benchmark for Habitat / VLN-CE: glb houses, R2R-CE/RxR-CE "
                                                  "episodes, graphs (vlnrepro.data.export)")
-    ex.add_argument("--profile", default="smoke", choices=["smoke", "full", "paper"])
+    ex.add_argument("--profile", default="smoke", choices=PROFILES)
     ex.add_argument("--out", type=Path, required=True, help="output folder (scene_datasets/, datasets/, graphs/, export.json)")
     ex.add_argument("--seed", type=int, default=0, help="seed of the benchmark graphs and episodes")
     ex.add_argument("--cache-dir", type=Path, default=None, help="benchmark cache (default results/<profile>/cache, as the notebooks)")
@@ -76,7 +78,7 @@ def _add_export_predictor(sub: argparse._SubParsersAction) -> None:
     """The `export-predictor` sub-command's arguments."""
     ep = sub.add_parser("export-predictor", help="train and export only the agents' waypoint predictor (notebook 03's Transformer, "
                                                  "first seed, calibrated NMS) to results/<profile>/cache/predictor")
-    ep.add_argument("--profile", default="full", choices=["smoke", "full", "paper"])
+    ep.add_argument("--profile", default="full", choices=PROFILES)
     ep.add_argument("--seed", type=int, default=None, help="default: the profile's seed")
 
 

@@ -7,11 +7,9 @@ from pathlib import Path
 from typing import Any
 
 from vlnrepro.agents.action_spaces import action_space, capped
-from vlnrepro.config import load_profile
+from vlnrepro.config import PROFILES, load_profile
 from vlnrepro.training import result_files
 from vlnrepro.training.world import World
-
-PROFILES = ("smoke", "full", "paper")
 
 
 def runs_root(profile: str) -> Path:
