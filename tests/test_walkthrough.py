@@ -4,6 +4,7 @@ the engine's, its metric terms are vlnrepro.metrics', its sub-step kinds and run
 from __future__ import annotations
 
 import math
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
@@ -101,6 +102,30 @@ def test_walkthrough_policy_uses_a_capped_separate_run_outside_smoke(world, tmp_
     calls.clear()
     wk.walkthrough_policy(load_profile("smoke"), tmp_path, world, "cma", "lowlevel")  # smoke: the profile's own run
     assert calls[0][1] == tmp_path / "runs" / "r2r-cma-lowlevel-s0" and calls[0][0] == trainer.run_spec("smoke", "r2r", "cma", "lowlevel")
+
+
+def test_a_stale_or_weightless_stand_in_is_retrained(world, tmp_path, monkeypatch) -> None:
+    from vlnrepro.config import load_profile
+    from vlnrepro.io_utils import atomic_write_json
+    from vlnrepro.training import trainer
+
+    seen = []
+    monkeypatch.setattr(trainer, "train", lambda spec, run_dir, w, progress=True: seen.append(sorted(p.name for p in Path(run_dir).glob("*"))) or {})
+    monkeypatch.setattr(trainer, "load_trained_policy", lambda run_dir, w, which="best": (None, "policy"))
+    stand_in = tmp_path / "runs" / "walkthrough-r2r-cma-lowlevel-s0"
+    spec = replace(trainer.run_spec("full", "r2r", "cma", "lowlevel"), epochs=1, max_train_episodes=wk.capped_episodes("cma", "lowlevel"),
+                   max_eval_episodes=wk.CAPPED_EVAL_EPISODES)
+    cases = [(replace(spec, lr=spec.lr * 10), False, []),  # another spec (a changed learning rate): removed
+             (spec, False, []),  # finished without weights (a fresh clone): removed
+             (spec, True, ["best.pt", "result.json", "spec.json"])]  # usable: kept
+    for doc, weights, expected in cases:
+        stand_in.mkdir(parents=True, exist_ok=True)
+        atomic_write_json(stand_in / "spec.json", asdict(doc))
+        atomic_write_json(stand_in / "result.json", {"best": {}})
+        if weights:
+            (stand_in / "best.pt").write_bytes(b"weights")
+        wk.walkthrough_policy(load_profile("full"), tmp_path, world, "cma", "lowlevel")
+        assert seen[-1] == expected
 
 
 def test_bert_labels_keep_special_tokens() -> None:

@@ -286,10 +286,31 @@ def walkthrough_policy(profile: Any, results_dir: str | Path, world: Any, agent:
     if not own:
         spec = replace(spec, epochs=1, max_train_episodes=capped_episodes(agent, actions), max_eval_episodes=CAPPED_EVAL_EPISODES)
         run_dir = runs / f"walkthrough-{spec.run_id}"
+        drop_unusable_stand_in(run_dir, result_files.spec_digest(asdict(spec)))
     train(spec, run_dir, world, progress)
     _, policy = load_trained_policy(run_dir, world)
     source = "trained now (the profile's run)" if own else f"trained now (capped: 1 epoch, {spec.max_train_episodes} episodes)"
     return policy, {"run": spec.run_id, "folder": str(run_dir), "source": source, "current_code": True}
+
+
+def drop_unusable_stand_in(run_dir: Path, digest: str) -> bool:
+    """Remove a capped stand-in run folder that cannot serve (another spec, e.g. a changed learning rate, or finished
+    without weights, as in a fresh clone: checkpoints are not committed) so it is retrained; True when removed."""
+    import shutil
+
+    from vlnrepro.io_utils import DataError, read_json
+    from vlnrepro.training import result_files
+
+    if not (run_dir / "spec.json").exists():
+        return False
+    try:
+        stale = result_files.spec_digest(read_json(run_dir / "spec.json")) != digest
+    except DataError:
+        stale = True
+    if stale or ((run_dir / "result.json").exists() and not (run_dir / "best.pt").exists()):
+        shutil.rmtree(run_dir)
+        return True
+    return False
 
 
 def capped_episodes(agent: str, actions: str) -> int:
