@@ -266,7 +266,7 @@ def _same(a: Any, b: Any) -> bool:
 def walkthrough_policy(profile: Any, results_dir: str | Path, world: Any, agent: str, actions: str, seed: int = 0,
                        progress: bool = False) -> tuple[Any, dict[str, Any]]:
     """(eval-mode network, info) of the profile's trained run; when missing, trains the smallest run that shows the idea."""
-    from vlnrepro.io_utils import DataError, read_json
+    from vlnrepro.io_utils import DataError
     from vlnrepro.training import result_files
     from vlnrepro.training.trainer import load_trained_policy, run_spec, train
 
@@ -277,12 +277,11 @@ def walkthrough_policy(profile: Any, results_dir: str | Path, world: Any, agent:
     if (run_dir / "best.pt").exists():
         try:
             _, policy = load_trained_policy(run_dir, world)
-            current = result_files.spec_digest(read_json(run_dir / "spec.json")) == digest
+            current = holds_spec(run_dir, digest)
             return policy, {"run": spec.run_id, "folder": str(run_dir), "source": "cached run", "current_code": current}
         except (DataError, FileNotFoundError, RuntimeError, TypeError, KeyError):
             pass  # unusable (other network sizes): train a stand-in below
-    own = profile.name == "smoke" and (not (run_dir / "spec.json").exists()
-                                       or result_files.spec_digest(read_json(run_dir / "spec.json")) == digest)
+    own = profile.name == "smoke" and (not (run_dir / "spec.json").exists() or holds_spec(run_dir, digest))
     if not own:
         spec = replace(spec, epochs=1, max_train_episodes=capped_episodes(agent, actions), max_eval_episodes=CAPPED_EVAL_EPISODES)
         run_dir = runs / f"walkthrough-{spec.run_id}"
@@ -293,18 +292,25 @@ def walkthrough_policy(profile: Any, results_dir: str | Path, world: Any, agent:
     return policy, {"run": spec.run_id, "folder": str(run_dir), "source": source, "current_code": True}
 
 
+def holds_spec(run_dir: Path, digest: str) -> bool:
+    """Whether a run folder's spec.json has this spec digest (raises DataError / FileNotFoundError as read_json)."""
+    from vlnrepro.io_utils import read_json
+    from vlnrepro.training import result_files
+
+    return result_files.spec_digest(read_json(run_dir / "spec.json")) == digest
+
+
 def drop_unusable_stand_in(run_dir: Path, digest: str) -> bool:
     """Remove a capped stand-in run folder that cannot serve (another spec, e.g. a changed learning rate, or finished
     without weights, as in a fresh clone: checkpoints are not committed) so it is retrained; True when removed."""
     import shutil
 
-    from vlnrepro.io_utils import DataError, read_json
-    from vlnrepro.training import result_files
+    from vlnrepro.io_utils import DataError
 
     if not (run_dir / "spec.json").exists():
         return False
     try:
-        stale = result_files.spec_digest(read_json(run_dir / "spec.json")) != digest
+        stale = not holds_spec(run_dir, digest)
     except DataError:
         stale = True
     if stale or ((run_dir / "result.json").exists() and not (run_dir / "best.pt").exists()):
