@@ -38,6 +38,7 @@ def _worker(rank: int, size: int, init_file: str, run_dir: str, spec: trainer.Ru
     try:
         assert distributed.current() == distributed.Group(rank, size)
         _train(Path(run_dir), spec)
+        dist.barrier()  # leave together: a rank destroying the group while its peer still talks aborts gloo (SIGABRT, seen once in CI)
     finally:
         dist.destroy_process_group()
 
