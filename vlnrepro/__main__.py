@@ -1,7 +1,7 @@
 """Command line: `python -m vlnrepro reproduce ...` (notebooks), `train ...` (agents), `evaluate ...` (episode rollouts),
 `export-benchmark ...` (the benchmark as Habitat / VLN-CE files), `export-predictor` (only the agents' predictor
-of notebook 03), `compare A B` (paired bootstrap of two per-episode
-result files)."""
+of notebook 03), `build-lattices` (prebuild the houses' feature lattices in worker processes), `compare A B` (paired
+bootstrap of two per-episode result files)."""
 
 from __future__ import annotations
 
@@ -269,6 +269,24 @@ def _train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _build_lattices(args: argparse.Namespace) -> int:
+    """Prebuild feature lattices; print each house's folder, errors are printed."""
+    from vlnrepro.io_utils import DataError
+    from vlnrepro.training.cli import build_lattices_command
+
+    try:
+        built = build_lattices_command(args)
+    except ValueError as exc:
+        print(f"vlnrepro build-lattices: error: {exc}", file=sys.stderr)
+        return 2
+    except (DataError, FileNotFoundError) as exc:
+        print(f"vlnrepro build-lattices: error: {exc}", file=sys.stderr)
+        return 1
+    for sid, path in built.items():
+        print(f"{sid}: {path}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the process exit code."""
     parser = argparse.ArgumentParser(prog="vlnrepro")
@@ -278,14 +296,15 @@ def main(argv: list[str] | None = None) -> int:
     _add_export(sub)
     _add_compare(sub)
     _add_export_predictor(sub)
-    from vlnrepro.training.cli import add_inference, add_train
+    from vlnrepro.training.cli import add_build_lattices, add_inference, add_train
 
     add_train(sub)
     add_inference(sub)
+    add_build_lattices(sub)
     args = parser.parse_args(argv)
     return {"reproduce": _reproduce, "evaluate": _evaluate, "train": _train, "inference": _inference,
             "export-benchmark": _export_benchmark, "compare": _compare,
-            "export-predictor": _export_predictor}[args.command](args)
+            "export-predictor": _export_predictor, "build-lattices": _build_lattices}[args.command](args)
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-"""The `train`, benchmark `evaluate` and `inference` commands (VLN-CE's run.py --run-type train|eval|inference)."""
+"""The `train`, benchmark `evaluate`, `inference` and `build-lattices` commands (VLN-CE's run.py --run-type train|eval|inference)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from typing import Any
 from vlnrepro.agents.action_spaces import action_space, capped
 from vlnrepro.config import PROFILES, load_profile
 from vlnrepro.training import result_files
-from vlnrepro.training.world import World
+from vlnrepro.training.world import SPLITS, World
 
 
 def runs_root(profile: str) -> Path:
@@ -193,3 +193,76 @@ def inference_command(args: argparse.Namespace) -> Path:
     # RxR-CE: instruction_id = the episode's (our episodes: its id)
     ids = {t.episode.episode_id: t.episode.instruction_extra.get("instruction_id", t.episode.episode_id) for t in tasks}
     return atomic_write_text(args.out, result_files.leaderboard_text(predictions, args.format, ids))
+
+
+def add_build_lattices(sub: argparse._SubParsersAction) -> None:
+    """`build-lattices` arguments."""
+    bl = sub.add_parser("build-lattices", help="prebuild the feature lattices of the houses of some splits (what train / evaluate "
+                                               "would build on first use), one share of the houses per worker process")
+    bl.add_argument("--profile", default="smoke", choices=PROFILES)
+    bl.add_argument("--dataset", default="r2r", choices=["r2r", "rxr"])
+    bl.add_argument("--splits", nargs="+", default=list(SPLITS), choices=list(SPLITS))
+    bl.add_argument("--workers", type=int, default=2, help="processes, each with one torch / BLAS thread (default 2)")
+    bl.add_argument("--cache-dir", type=Path, default=None, help="default: results/<profile>/cache")
+
+
+def lattice_scenes(world: World, splits: list[str] | tuple[str, ...]) -> list[str]:
+    """The sorted scene ids of the houses the splits' episodes are in."""
+    from vlnrepro.data.episodes import load_episodes
+
+    files = world.episode_files()
+    missing = [sp for sp in splits if sp not in files]
+    if missing:
+        raise ValueError(f"--splits {missing}: the profile has episode files only for {sorted(files)}")
+    return sorted({e.scene_id for sp in splits for e in load_episodes(files[sp])})
+
+
+def _build_share(profile: str, cache: str, dataset: str, scene_ids: list[str]) -> dict[str, str]:
+    """One worker's share: load or build each house's lattice (in this process, on one thread)."""
+    import torch
+
+    torch.set_num_threads(1)
+    source = World(load_profile(profile), cache, 0, dataset, "lattice").lattice_source()
+    return {sid: str(source.lattice(sid).path) for sid in scene_ids}
+
+
+def deal(items: list[str], workers: int) -> list[list[str]]:
+    """Round-robin shares of the items for up to `workers` processes (no empty share)."""
+    if workers < 1:
+        raise ValueError(f"--workers {workers}: must be >= 1")
+    return [items[k::workers] for k in range(workers) if items[k::workers]]
+
+
+def run_single_threaded(fn: Any, calls: list[tuple[Any, ...]]) -> list[Any]:
+    """fn(*call) for each call, each in its own spawned process with OMP / MKL / OpenBLAS held to one thread (two
+    lattice builders with torch's default threads on two cores ran ~2.4x slower); the caller's environment is restored."""
+    import multiprocessing as mp
+    import os
+
+    names = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
+    saved = {n: os.environ.get(n) for n in names}
+    os.environ.update({n: "1" for n in names})  # inherited by the spawned workers before they import numpy / torch
+    try:
+        with mp.get_context("spawn").Pool(len(calls)) as pool:
+            return pool.starmap(fn, calls)
+    finally:
+        for n, v in saved.items():
+            if v is None:
+                os.environ.pop(n, None)
+            else:
+                os.environ[n] = v
+
+
+def build_lattices_command(args: argparse.Namespace) -> dict[str, Path]:
+    """Load or build the lattice of every house of the splits; {scene id: lattice folder}. The episodes and the encoder
+    are made once here, then the houses are dealt round-robin to `--workers` single-threaded processes."""
+    cache = Path(args.cache_dir) if args.cache_dir is not None else cache_dir(args.profile)
+    shares_of = int(args.workers)
+    deal([], shares_of)  # validates --workers before any work
+    world = World(load_profile(args.profile), cache, 0, args.dataset, "lattice")
+    scenes = lattice_scenes(world, args.splits)
+    world.encoder()  # train or load the depth encoder before the workers share its cache entry
+    calls = [(args.profile, str(cache), args.dataset, share) for share in deal(scenes, shares_of)]
+    parts = [_build_share(*calls[0])] if len(calls) == 1 else run_single_threaded(_build_share, calls)
+    built = {sid: path for part in parts for sid, path in part.items()}
+    return {sid: Path(built[sid]) for sid in scenes}
