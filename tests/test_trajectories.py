@@ -126,3 +126,29 @@ def test_figures_have_a_panel_per_episode_and_agent(cases) -> None:
     pano = tr.panorama_figure(world, rec, render=render)
     assert len(pano.axes) == 4  # RGB strip, depth strip, (empty) heatmap, waypoints on the map
     plt.close("all")
+
+
+def test_rows_parameter_picks_the_shown_agents_and_requires_the_predictor_row() -> None:
+    assert [r.row for r in tr.agent_rows()] == ["1", "4", "5"]
+    assert [r.row for r in tr.agent_rows(["4", "1"])] == ["1", "4"]  # the figure's column order, not the argument's
+    with pytest.raises(ValueError, match="row 4"):
+        tr.agent_rows(["1", "5"])
+    with pytest.raises(ValueError, match="unknown row ids"):
+        tr.agent_rows(["4", "9"])
+
+
+def test_an_agent_left_out_gets_a_not_run_panel(cases) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    world, cs = cases
+    two = [tr.Case(c.pick, c.task, {k: c.records[k] for k in ("1", "4")}, c.table4) for c in cs]
+    fig = tr.trajectories_figure(world, two, not_run=["5"])
+    ax = np.array(fig.axes).reshape(2, 3)
+    assert all("not run" in t.get_text() for t in ax[0, 2].texts) and ax[0, 2].texts
+    assert not ax[0, 1].texts or all("not run" not in t.get_text() for t in ax[0, 1].texts)
+    res = tr.TrajectoriesResult(two, tr.episode_table(two), world, not_run=("5",))
+    assert res.figures()["rows_not_run"] == ["5"] and len(res.table) == 4
+    plt.close("all")

@@ -39,10 +39,18 @@ TABLE_METRICS = ("SR", "SPL", "nDTW", "NE", "TL")
 STAT_KEYS = ("success", "spl", "ndtw", "distance_to_goal", "path_length", "oracle_success", "collisions")
 
 
-def agent_rows() -> tuple[Row, ...]:
-    """Table 4's CMA rows 1 (graph), 4 (predictor-aug) and 5 (low-level), in the figure's column order."""
-    rows = {r.row: r for r in PAPER_ROWS}
-    return tuple(rows[i] for i in AGENT_ROWS)
+def agent_rows(rows: Sequence[str] | None = None) -> tuple[Row, ...]:
+    """Table 4's CMA rows 1 (graph), 4 (predictor-aug) and 5 (low-level) in the figure's column order, or those of
+    them named in `rows` (None / empty: all three); the predictor row 4 is required, it chooses the episodes."""
+    wanted = [str(r) for r in rows] if rows else list(AGENT_ROWS)
+    unknown = [r for r in wanted if r not in AGENT_ROWS]
+    if unknown:
+        raise ValueError(f"F_trajectories_and_waypoints parameter rows: unknown row ids {unknown}; known: {list(AGENT_ROWS)}")
+    if PREDICTOR_ROW not in wanted:
+        raise ValueError(f"F_trajectories_and_waypoints parameter rows: row {PREDICTOR_ROW} (the predictor agent, which "
+                         f"chooses the episodes) is required, got {wanted}")
+    by_id = {r.row: r for r in PAPER_ROWS}
+    return tuple(by_id[i] for i in AGENT_ROWS if i in wanted)
 
 
 # ------------------------------------------------------------------------------------------------ choice
@@ -134,6 +142,7 @@ class TrajectoriesResult:
     table: pd.DataFrame
     world: Any
     timings: dict[str, float] = field(default_factory=dict)
+    not_run: tuple[str, ...] = ()  # the figure's agents (row ids) left out by the notebook's `rows` parameter
 
     def figures(self) -> dict[str, Any]:
         """figures.json entries: the chosen episodes, whether they are stand-ins, and each agent's SR / SPL / NE."""
@@ -147,6 +156,7 @@ class TrajectoriesResult:
                 out.update({f"{c.pick.case}_{k}_{row}": m[k] for k in ("SR", "SPL", "NE")})
                 out[f"{c.pick.case}_decisions_{row}"] = int(r.stats["decisions"])
         out["replays_equal_table4"] = bool(self.table["table4"].all()) if len(self.table) else False
+        out["rows_not_run"] = list(self.not_run)
         return out
 
 
@@ -196,8 +206,9 @@ def episode_table(cases: Sequence[Case]) -> pd.DataFrame:
 
 
 def trajectories(profile: str, output_dir: str | Path, seed: int = 0, progress: bool = False,
-                 runner: AgentRunner | None = None) -> TrajectoriesResult:
-    """Evaluate (cached) Table 4's CMA rows 1 / 4 / 5 on val_unseen, choose the episodes, replay them with each agent."""
+                 runner: AgentRunner | None = None, rows: Sequence[str] | None = None) -> TrajectoriesResult:
+    """Evaluate (cached) Table 4's CMA rows 1 / 4 / 5 (or those in `rows`, see agent_rows) on val_unseen, choose the
+    episodes among those every shown agent evaluated, replay them with each agent."""
     from vlnrepro.agents.action_spaces import action_space, capped
     from vlnrepro.config import load_profile
     from vlnrepro.training.trainer import action_cap, load_trained_policy
@@ -205,7 +216,8 @@ def trajectories(profile: str, output_dir: str | Path, seed: int = 0, progress: 
     t0 = time.perf_counter()
     prof = load_profile(profile)
     runner = runner or AgentRunner(prof, output_dir, seed, progress)
-    rows = agent_rows()
+    rows = agent_rows(rows)
+    not_run = tuple(i for i in AGENT_ROWS if i not in {r.row for r in rows})
     evals = {r.row: runner.evaluate(r, SPLIT) for r in rows}  # trains / evaluates only what Table 4 has not cached
     t1 = time.perf_counter()
     world = runner.world("r2r")
@@ -220,7 +232,7 @@ def trajectories(profile: str, output_dir: str | Path, seed: int = 0, progress: 
     cases = record_cases(world, picks, agents, tasks, world.predictor() if needs else None, evals, seed)
     t2 = time.perf_counter()
     return TrajectoriesResult(cases, episode_table(cases), world,
-                              {"evaluations (cached)": t1 - t0, "replays": t2 - t1, **dict(runner.timings)})
+                              {"evaluations (cached)": t1 - t0, "replays": t2 - t1, **dict(runner.timings)}, not_run)
 
 
 # ------------------------------------------------------------------------------------------------ figures
@@ -268,13 +280,14 @@ def panel_title(record: wk.EpisodeRecord) -> str:
             f"{record.stats['decisions']} decisions")
 
 
-def trajectories_figure(world: Any, cases: Sequence[Case], panel: float = 4.6) -> Any:
+def trajectories_figure(world: Any, cases: Sequence[Case], panel: float = 4.6, not_run: Sequence[str] = ()) -> Any:
     """A row per case and a column per agent: the house from above (walkthrough.plot_house: reference path, start,
     goal with its 3 m circle, the agent's trajectory; the graph for graph agents) and, for waypoint agents, the
-    predicted waypoints of every decision (numbered by step)."""
+    predicted waypoints of every decision (numbered by step); the agents in `not_run` (row ids) get an empty panel
+    that says so."""
     import matplotlib.pyplot as plt
 
-    n_cols = max((len(c.records) for c in cases), default=1)
+    n_cols = max((len(c.records) for c in cases), default=1) + len(not_run)
     fig, axes = plt.subplots(len(cases), n_cols, figsize=(panel * n_cols, panel * len(cases) + 0.6), squeeze=False)
     for i, c in enumerate(cases):
         for j, (row, r) in enumerate(c.records.items()):
@@ -288,6 +301,9 @@ def trajectories_figure(world: Any, cases: Sequence[Case], panel: float = 4.6) -
                 ax.set_ylabel(f"{c.pick.title}\nepisode {c.pick.episode_id}, {c.task.episode.scene_id}\nz (m)", fontsize=8)
         for ax in axes[i][len(c.records):]:
             ax.set_axis_off()
+        for ax, row in zip(axes[i][len(c.records):], not_run):
+            ax.text(0.5, 0.5, f"{AGENT_LABELS.get(row, row)}:\nnot run (the notebook's rows parameter)", ha="center",
+                    va="center", fontsize=9, transform=ax.transAxes)
     handles, labels = [], []
     for ax in axes.flat:
         for h, lab in zip(*ax.get_legend_handles_labels()):
