@@ -152,3 +152,15 @@ def test_an_agent_left_out_gets_a_not_run_panel(cases) -> None:
     res = tr.TrajectoriesResult(two, tr.episode_table(two), world, not_run=("5",))
     assert res.figures()["rows_not_run"] == ["5"] and len(res.table) == 4
     plt.close("all")
+
+
+def test_absent_checkpoints_are_named_with_the_remedy(tmp_path) -> None:
+    runner = SimpleNamespace(run_dir=lambda r: tmp_path / r.row)
+    rows = tr.agent_rows(["1", "4"])
+    (tmp_path / "1").mkdir()
+    (tmp_path / "1" / "best.pt").write_bytes(b"")
+    with pytest.raises(FileNotFoundError, match=r"4[/\\]best.pt.*not committed"):
+        tr.missing_checkpoints(runner, rows)
+    (tmp_path / "4").mkdir()
+    (tmp_path / "4" / "best.pt").write_bytes(b"")
+    tr.missing_checkpoints(runner, rows)  # all present: no error

@@ -224,6 +224,7 @@ def trajectories(profile: str, output_dir: str | Path, seed: int = 0, progress: 
     tasks = world.tasks(SPLIT, "words")
     paths = {str(t.episode.episode_id): t.episode.trajectory_id for t in tasks}
     picks = choose_episodes(evals, paths)
+    missing_checkpoints(runner, rows)
     agents = {}
     for r in rows:
         space = capped(action_space(r.evaluated_actions), action_cap(prof))
@@ -233,6 +234,19 @@ def trajectories(profile: str, output_dir: str | Path, seed: int = 0, progress: 
     t2 = time.perf_counter()
     return TrajectoriesResult(cases, episode_table(cases), world,
                               {"evaluations (cached)": t1 - t0, "replays": t2 - t1, **dict(runner.timings)}, not_run)
+
+
+def missing_checkpoints(runner: AgentRunner, rows: Sequence[Row]) -> None:
+    """Raise, naming the files and the remedy, when a shown run's best.pt is absent (checkpoints are not committed:
+    a fresh clone holds the runs' result files, which the tables read, but not the weights the replays need)."""
+    missing = [runner.run_dir(r) / "best.pt" for r in rows if not (runner.run_dir(r) / "best.pt").exists()]
+    if missing:
+        names = ", ".join(str(m) for m in missing)
+        raise FileNotFoundError(
+            f"{NOTEBOOK} replays trained runs, and these checkpoints are absent: {names}. Checkpoints are not committed "
+            "(the tables read the runs' committed result files, the replays need the weights): retrain such a run by "
+            "moving its folder aside and running `python -m vlnrepro train` with its spec.json's profile / agent / actions "
+            "(its Table 4 numbers then become the new run's), or leave the row out with the notebook's rows parameter")
 
 
 # ------------------------------------------------------------------------------------------------ figures
