@@ -90,3 +90,22 @@ def test_agent_table_columns():
     assert list(t["unseen_episodes"]) == [4, 3] and list(t["seen_episodes"]) == [0, 0]
     assert t.loc[0, "unseen_SR"] == pytest.approx(75.0) and np.isnan(t.loc[0, "seen_SR"])
     assert row_metrics(evals[("4", "val_unseen")], ["NE"])["NE"] == 0.0
+
+
+def test_predictor_weights_digest_follows_the_weights_not_the_object():
+    import torch
+    from types import SimpleNamespace
+
+    from vlnrepro.experiments.agent_tables import predictor_weights_digest
+
+    torch.manual_seed(0)
+    a = torch.nn.Linear(4, 3)
+    b = torch.nn.Linear(4, 3)
+    b.load_state_dict(a.state_dict())
+    wrapped = SimpleNamespace(predictor=SimpleNamespace(model=b))  # as World.predictor() wraps it (MemoizedPredictor)
+    assert predictor_weights_digest(SimpleNamespace(model=a)) == predictor_weights_digest(wrapped)
+    assert len(predictor_weights_digest(wrapped)) == 16
+    with torch.no_grad():
+        b.bias[0] += 1e-6
+    assert predictor_weights_digest(SimpleNamespace(model=a)) != predictor_weights_digest(wrapped)
+    assert predictor_weights_digest(object()) == ""  # a stand-in without a network
