@@ -59,3 +59,14 @@ def test_table2_subset(monkeypatch):
     res = rt.table2("smoke", "unused", rows=["5", "1"], time_episodes=-1)
     assert _FakeRunner.regenerated == ["1", "5"] and list(res.table["dist_m"]) == [0.25, 0.25]
     assert not res.claims and len(res.not_run) == 2
+
+
+def test_tableA1_claim_names_the_split_of_each_part():
+    rng = np.random.default_rng(1)
+    evals = {(f"{a}:{g}", s): _stats(rng.random(60) < (0.7 if g == "mp3d" else 0.2))
+             for a in ("CMA", "VLN-BERT") for g in ("mp3d", "habitat") for s in rt.SPLITS}
+    claims, missing = rt.tableA1claims_of_rows(evals)
+    assert not missing and [c.id for c in claims] == ["A1.mp3d"] and claims[0].verdict() == "held"
+    for split in rt.SPLITS:
+        for a in ("CMA", "VLN-BERT"):
+            assert f"SR #{a}:mp3d > #{a}:habitat ({split})" in claims[0].detail

@@ -7,7 +7,7 @@ the first `time_episodes` val-unseen episodes, the same episodes for every row (
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
@@ -122,7 +122,8 @@ def tableA1claims_of_rows(evals: Mapping[tuple[str, str], Mapping[str, Any]], se
         out = []
         for split in SPLITS:
             per = {r: evals[(r, split)] for r in parts_needed}
-            out += [better(per, f"{a}:mp3d", f"{a}:habitat", "SR", seed) for a in ("CMA", "VLN-BERT")]
+            out += [replace(c, name=f"{c.name} ({split})")
+                    for c in (better(per, f"{a}:mp3d", f"{a}:habitat", "SR", seed) for a in ("CMA", "VLN-BERT"))]
         return out
 
     return claims_of_rows([("A1.mp3d", "agents on the raw MP3D-like graph reach higher SR than on the constructed graph (seen and unseen)",
