@@ -77,19 +77,16 @@ class Row:
 
 
 def predictor_weights_digest(predictor: Any) -> str:
-    """sha256 (16 hex) of a waypoint predictor's weights (names, shapes, dtypes, bytes in name order); "" without one.
+    """First 16 hex of encoders.rgb.state_dict_digest of a waypoint predictor's network; "" without one.
 
     Unlike predictor.json's `model_sha256` (a digest of the checkpoint zip, whose entries carry a temporary file
     name) it is equal for equal weights, so evaluations made with different exports can be told apart."""
+    from vlnrepro.encoders.rgb import state_dict_digest
+
     model = getattr(getattr(predictor, "predictor", predictor), "model", None)
     if model is None or not hasattr(model, "state_dict"):
         return ""  # a stand-in without a network (tests)
-    h = hashlib.sha256()
-    for k, v in sorted(model.state_dict().items()):
-        t = v.detach().cpu().contiguous()
-        h.update(f"{k}|{tuple(t.shape)}|{t.dtype}\n".encode())
-        h.update(t.numpy().tobytes())
-    return h.hexdigest()[:16]
+    return state_dict_digest(model)[:16]
 
 
 class AgentRunner:
@@ -201,7 +198,7 @@ class AgentRunner:
         atomic_write_json(extra, {str(e): {k: s[k] for k in EXTRA_KEYS if k in s} for e, s in per_episode.items()}, indent=2)
         index = read_json(index_path) if index_path.exists() else {}
         index[name] = {"key": key, "episodes": len(per_episode), "seconds": round(seconds, 2), "observations": obs}
-        digest = predictor_weights_digest(predictor) if predictor is not None else ""
+        digest = predictor_weights_digest(predictor)  # "" without a predictor
         if digest:
             index[name]["predictor_weights"] = digest  # provenance (which export), not part of the key
         atomic_write_json(index_path, index)
