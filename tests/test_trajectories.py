@@ -7,6 +7,7 @@ from __future__ import annotations
 from types import SimpleNamespace
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from vlnrepro.agents.action_spaces import action_space, capped
@@ -135,6 +136,22 @@ def test_rows_parameter_picks_the_shown_agents_and_requires_the_predictor_row() 
         tr.agent_rows(["1", "5"])
     with pytest.raises(ValueError, match="unknown row ids"):
         tr.agent_rows(["4", "9"])
+
+
+def test_agent_parameter_shows_vlnbert_rows_6_9_10() -> None:
+    assert [r.row for r in tr.agent_rows(agent="vlnbert")] == ["6", "9", "10"]
+    assert [r.agent for r in tr.agent_rows(agent="vlnbert")] == ["vlnbert"] * 3
+    assert [r.row for r in tr.agent_rows(["9", "6"], agent="vlnbert")] == ["6", "9"]
+    assert tr.predictor_row("vlnbert") == "9" and tr.predictor_row() == tr.PREDICTOR_ROW == "4"
+    assert tr.AGENT_LABELS["9"].startswith("VLN-BERT") and tr.AGENT_LABELS["4"].startswith("CMA")
+    with pytest.raises(ValueError, match="row 9"):
+        tr.agent_rows(["6", "10"], agent="vlnbert")
+    with pytest.raises(ValueError, match="unknown row ids"):
+        tr.agent_rows(["4"], agent="vlnbert")  # a CMA row under agent vlnbert
+    with pytest.raises(ValueError, match="parameter agent"):
+        tr.agent_rows(agent="seq2seq")
+    res = tr.TrajectoriesResult([], pd.DataFrame(), None, agent="vlnbert")
+    assert res.predictor_row == "9" and res.figures()["agent"] == "vlnbert"
 
 
 def test_an_agent_left_out_gets_a_not_run_panel(cases) -> None:

@@ -1,8 +1,8 @@
 """Notebook F_trajectories_and_waypoints (paper App. D, Figs. traj_vis_0 / traj_vis_1) on the benchmark.
 
-One SUCCESS and one FAILURE val_unseen episode of the CMA agent trained with augmented predicted waypoints
-(Table 4 row 4), each followed by the three CMA agents of Table 4 on the same episode: graph (row 1), predicted
-waypoints (row 4) and low-level actions (row 5). The agents are the trained runs Table 4 uses (AgentRunner: a
+One SUCCESS and one FAILURE val_unseen episode of the agent trained with augmented predicted waypoints (Table 4
+row 4 for the CMA, row 9 for VLN-BERT: the notebook's `agent` parameter), each followed by that agent's three Table 4
+runs on the same episode: graph (row 1 / 6), predicted waypoints (row 4 / 9) and low-level actions (row 5 / 10). The agents are the trained runs Table 4 uses (AgentRunner: a
 run folder is the cache, nothing is retrained while it matches the code; the per-episode stats come from its
 cached val_unseen evaluation). Each chosen episode is replayed with `walkthrough.record_episode`, which keeps
 every decision (the predictor's waypoints, open or blocked, and the choice); the replay is the engine's rollout,
@@ -31,26 +31,43 @@ from vlnrepro.experiments.table4 import PAPER_ROWS
 
 NOTEBOOK = "F_trajectories_and_waypoints"
 SPLIT = "val_unseen"
-PREDICTOR_ROW, GRAPH_ROW, LOWLEVEL_ROW = "4", "1", "5"
+PREDICTOR_ROW, GRAPH_ROW, LOWLEVEL_ROW = "4", "1", "5"  # the CMA's (the default agent)
 AGENT_ROWS = (GRAPH_ROW, PREDICTOR_ROW, LOWLEVEL_ROW)  # the figure's columns, left to right
-AGENT_LABELS = {GRAPH_ROW: "CMA graph (#1)", PREDICTOR_ROW: "CMA predicted waypoints (#4)", LOWLEVEL_ROW: "CMA low-level (#5)"}
+FAMILIES = {"cma": AGENT_ROWS, "vlnbert": ("6", "9", "10")}  # agent -> its (graph, predictor, low-level) Table 4 rows
+_KINDS = ("graph", "predicted waypoints", "low-level")
+AGENT_LABELS = {row: f"{'CMA' if agent == 'cma' else 'VLN-BERT'} {kind} (#{row})"
+                for agent, rows in FAMILIES.items() for row, kind in zip(rows, _KINDS)}
 SUCCESS, FAILURE = "success", "failure"
 TABLE_METRICS = ("SR", "SPL", "nDTW", "NE", "TL")
 STAT_KEYS = ("success", "spl", "ndtw", "distance_to_goal", "path_length", "oracle_success", "collisions")
 
 
-def agent_rows(rows: Sequence[str] | None = None) -> tuple[Row, ...]:
-    """Table 4's CMA rows 1 (graph), 4 (predictor-aug) and 5 (low-level) in the figure's column order, or those of
-    them named in `rows` (None / empty: all three); the predictor row 4 is required, it chooses the episodes."""
-    wanted = [str(r) for r in rows] if rows else list(AGENT_ROWS)
-    unknown = [r for r in wanted if r not in AGENT_ROWS]
+def family(agent: str = "cma") -> tuple[str, str, str]:
+    """The (graph, predictor, low-level) Table 4 row ids of an agent ("cma": 1 / 4 / 5, "vlnbert": 6 / 9 / 10)."""
+    if agent not in FAMILIES:
+        raise ValueError(f"{NOTEBOOK} parameter agent: unknown agent {agent!r}; known: {list(FAMILIES)}")
+    return FAMILIES[agent]  # type: ignore[return-value]
+
+
+def predictor_row(agent: str = "cma") -> str:
+    """The row whose agent (predicted waypoints, augmented) chooses the episodes: 4 for the CMA, 9 for VLN-BERT."""
+    return family(agent)[1]
+
+
+def agent_rows(rows: Sequence[str] | None = None, agent: str = "cma") -> tuple[Row, ...]:
+    """The agent's Table 4 rows graph / predictor-aug / low-level (CMA 1 / 4 / 5, VLN-BERT 6 / 9 / 10) in the figure's
+    column order, or those of them named in `rows` (None / empty: all three); the predictor row is required, it
+    chooses the episodes."""
+    own = family(agent)
+    wanted = [str(r) for r in rows] if rows else list(own)
+    unknown = [r for r in wanted if r not in own]
     if unknown:
-        raise ValueError(f"F_trajectories_and_waypoints parameter rows: unknown row ids {unknown}; known: {list(AGENT_ROWS)}")
-    if PREDICTOR_ROW not in wanted:
-        raise ValueError(f"F_trajectories_and_waypoints parameter rows: row {PREDICTOR_ROW} (the predictor agent, which "
+        raise ValueError(f"{NOTEBOOK} parameter rows: unknown row ids {unknown} for agent {agent!r}; known: {list(own)}")
+    if predictor_row(agent) not in wanted:
+        raise ValueError(f"{NOTEBOOK} parameter rows: row {predictor_row(agent)} (the predictor agent, which "
                          f"chooses the episodes) is required, got {wanted}")
     by_id = {r.row: r for r in PAPER_ROWS}
-    return tuple(by_id[i] for i in AGENT_ROWS if i in wanted)
+    return tuple(by_id[i] for i in own if i in wanted)
 
 
 # ------------------------------------------------------------------------------------------------ choice
@@ -143,6 +160,12 @@ class TrajectoriesResult:
     world: Any
     timings: dict[str, float] = field(default_factory=dict)
     not_run: tuple[str, ...] = ()  # the figure's agents (row ids) left out by the notebook's `rows` parameter
+    agent: str = "cma"  # whose Table 4 rows are shown (the notebook's `agent` parameter)
+
+    @property
+    def predictor_row(self) -> str:
+        """The shown agent's predictor row (its panorama is the notebook's second figure)."""
+        return predictor_row(self.agent)
 
     def figures(self) -> dict[str, Any]:
         """figures.json entries: the chosen episodes, whether they are stand-ins, and each agent's SR / SPL / NE."""
@@ -157,6 +180,7 @@ class TrajectoriesResult:
                 out[f"{c.pick.case}_decisions_{row}"] = int(r.stats["decisions"])
         out["replays_equal_table4"] = bool(self.table["table4"].all()) if len(self.table) else False
         out["rows_not_run"] = list(self.not_run)
+        out["agent"] = self.agent
         return out
 
 
@@ -206,9 +230,10 @@ def episode_table(cases: Sequence[Case]) -> pd.DataFrame:
 
 
 def trajectories(profile: str, output_dir: str | Path, seed: int = 0, progress: bool = False,
-                 runner: AgentRunner | None = None, rows: Sequence[str] | None = None) -> TrajectoriesResult:
-    """Evaluate (cached) Table 4's CMA rows 1 / 4 / 5 (or those in `rows`, see agent_rows) on val_unseen, choose the
-    episodes among those every shown agent evaluated, replay them with each agent."""
+                 runner: AgentRunner | None = None, rows: Sequence[str] | None = None, agent: str = "cma"
+                 ) -> TrajectoriesResult:
+    """Evaluate (cached) the agent's Table 4 rows (CMA 1 / 4 / 5, VLN-BERT 6 / 9 / 10, or those in `rows`, see
+    agent_rows) on val_unseen, choose the episodes among those every shown agent evaluated, replay them with each."""
     from vlnrepro.agents.action_spaces import action_space, capped
     from vlnrepro.config import load_profile
     from vlnrepro.training.trainer import action_cap, load_trained_policy
@@ -216,14 +241,14 @@ def trajectories(profile: str, output_dir: str | Path, seed: int = 0, progress: 
     t0 = time.perf_counter()
     prof = load_profile(profile)
     runner = runner or AgentRunner(prof, output_dir, seed, progress)
-    rows = agent_rows(rows)
-    not_run = tuple(i for i in AGENT_ROWS if i not in {r.row for r in rows})
+    rows = agent_rows(rows, agent)
+    not_run = tuple(i for i in family(agent) if i not in {r.row for r in rows})
     evals = {r.row: runner.evaluate(r, SPLIT) for r in rows}  # trains / evaluates only what Table 4 has not cached
     t1 = time.perf_counter()
     world = runner.world("r2r")
     tasks = world.tasks(SPLIT, "words")
     paths = {str(t.episode.episode_id): t.episode.trajectory_id for t in tasks}
-    picks = choose_episodes(evals, paths)
+    picks = choose_episodes(evals, paths, predictor_row(agent), family(agent)[0])
     missing_checkpoints(runner, rows)
     agents = {}
     for r in rows:
@@ -233,7 +258,7 @@ def trajectories(profile: str, output_dir: str | Path, seed: int = 0, progress: 
     cases = record_cases(world, picks, agents, tasks, world.predictor() if needs else None, evals, seed)
     t2 = time.perf_counter()
     return TrajectoriesResult(cases, episode_table(cases), world,
-                              {"evaluations (cached)": t1 - t0, "replays": t2 - t1, **dict(runner.timings)}, not_run)
+                              {"evaluations (cached)": t1 - t0, "replays": t2 - t1, **dict(runner.timings)}, not_run, agent)
 
 
 def missing_checkpoints(runner: AgentRunner, rows: Sequence[Row]) -> None:
