@@ -26,6 +26,7 @@ from vlnrepro.experiments.results import Claim
 from vlnrepro.io_utils import atomic_write_json, read_json
 from vlnrepro.stats import HELD, INCONCLUSIVE, NOT_HELD, Interval, bootstrap, mean
 from vlnrepro.training import result_files
+from vlnrepro.training.provenance import machine_label, record_training
 
 TRAINED_AGENTS = ("cma", "vlnbert")
 SPLIT_PREFIX = {"val_seen": "seen", "val_unseen": "unseen", "test": "test"}
@@ -126,6 +127,7 @@ class AgentRunner:
 
         spec = run_spec(self.profile, row.dataset, row.agent, row.actions, row.variant, self.seed)
         self._set_aside_stale(self.run_dir(row), asdict(spec))
+        record_training(self.run_dir(row), result_files.spec_digest(asdict(spec)), 1)  # provenance; skips a finished run
         t0 = time.perf_counter()
         result = train(spec, self.run_dir(row), self.world(row.dataset, spec.observations, row.sliding), self.progress)
         self.timings.setdefault(f"train {row.run_id(self.seed)}", time.perf_counter() - t0)  # the first call trains
@@ -197,7 +199,8 @@ class AgentRunner:
         result_files.write_predictions(out, name, predictions)
         atomic_write_json(extra, {str(e): {k: s[k] for k in EXTRA_KEYS if k in s} for e, s in per_episode.items()}, indent=2)
         index = read_json(index_path) if index_path.exists() else {}
-        index[name] = {"key": key, "episodes": len(per_episode), "seconds": round(seconds, 2), "observations": obs}
+        index[name] = {"key": key, "episodes": len(per_episode), "seconds": round(seconds, 2), "observations": obs,
+                       "machine": machine_label()}  # provenance, not part of the key
         digest = predictor_weights_digest(predictor)  # "" without a predictor
         if digest:
             index[name]["predictor_weights"] = digest  # provenance (which export), not part of the key
@@ -233,7 +236,8 @@ class AgentRunner:
             seconds[str(task.episode.episode_id)] = time.perf_counter() - t0
         out.mkdir(parents=True, exist_ok=True)
         index = read_json(index_path) if index_path.exists() else {}
-        index[name] = {"key": key, "episodes": len(seconds), "seconds_per_episode": seconds}
+        index[name] = {"key": key, "episodes": len(seconds), "seconds_per_episode": seconds,
+                       "machine": machine_label()}  # the timings' machine (provenance, not part of the key)
         atomic_write_json(index_path, index)
         return seconds
 

@@ -48,6 +48,12 @@ def train_command(args: argparse.Namespace) -> dict[str, Any]:
         spec = replace(spec, epochs=int(args.epochs))
     world = World(load_profile(args.profile), cache_dir(args.profile), 0, args.dataset, spec.observations, spec.sliding)
     out = runs_root(args.profile) / spec.run_id
+    if group.writer:  # which machine (re)starts this run: provenance, not part of the spec
+        from dataclasses import asdict
+
+        from vlnrepro.training.provenance import record_training
+
+        record_training(out, result_files.spec_digest(asdict(spec)), group.size)
     result = train(spec, out, world, progress=group.writer)
     if group.writer:
         print(f"{spec.run_id}: {out} ({result.get('epochs_done')} epochs, best epoch {result.get('best_epoch')})"

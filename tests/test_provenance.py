@@ -1,0 +1,102 @@
+"""Machine provenance of runs and evaluations (vlnrepro.training.provenance)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from vlnrepro.code_version import module_closure
+from vlnrepro.experiments.agent_tables import EVAL_CODE
+from vlnrepro.training import provenance as pv
+from vlnrepro.training.result_files import spec_digest, write_spec
+from vlnrepro.training.trainer import TRAINER_CODE
+
+CPUINFO = """processor\t: 0
+model name\t: Example CPU @ 2.00GHz
+flags\t\t: fpu sse sse2 avx avx2 fma avx512f avx512_vnni
+processor\t: 1
+model name\t: Example CPU @ 2.00GHz
+"""
+INFO = {"cpu": "Example CPU", "isa": ["avx2"], "cpus": 2, "python": "3", "torch": "t", "numpy": "n", "system": "Linux"}
+
+
+def test_cpu_model_and_isa_flags_from_cpuinfo() -> None:
+    assert pv.cpu_model(CPUINFO) == "Example CPU @ 2.00GHz"
+    assert pv.isa_flags(CPUINFO) == ["avx", "avx2", "fma", "avx512f", "avx512_vnni"]
+    assert pv.isa_flags("processor : 0\n") == []
+    assert pv.machine_label(INFO) == "Example CPU [avx2], torch t"
+    info = pv.machine_info()
+    assert set(INFO) <= set(info) and info["cpus"] >= 1
+
+
+def test_record_training_appends_per_start_and_skips_finished_or_foreign_runs(tmp_path) -> None:
+    spec = {"agent": "cma", "seed": 0}
+    run = tmp_path / "run"
+    assert pv.record_training(run, spec_digest(spec), 2, INFO)  # a new run: the folder is created
+    write_spec(run, spec)
+    (run / "train_log.csv").write_text("epoch,loss\n0,1.0\n1,0.9\n")
+    assert pv.record_training(run, spec_digest(spec), 1, INFO)  # a resume after 2 epochs
+    entries = json.loads((run / pv.MACHINES_FILE).read_text())
+    assert [(e["from_epoch"], e["processes"]) for e in entries] == [(0, 2), (2, 1)]
+    assert all(e["cpu"] == "Example CPU" and e["spec"] == spec_digest(spec) and e["started_utc"] for e in entries)
+    assert not pv.record_training(run, spec_digest({"agent": "vlnbert"}), 1, INFO)  # another spec's folder
+    (run / "result.json").write_text("{}")
+    assert not pv.record_training(run, spec_digest(spec), 1, INFO)  # finished: nothing is trained
+    assert len(json.loads((run / pv.MACHINES_FILE).read_text())) == 2
+
+
+def test_a_corrupt_machines_file_is_named(tmp_path) -> None:
+    (tmp_path / pv.MACHINES_FILE).write_text('{"not": "a list"}')
+    with pytest.raises(ValueError, match="machines.json"):
+        pv.record_training(tmp_path, spec_digest({}), 1, INFO)
+
+
+def test_provenance_is_outside_the_trainer_and_evaluation_code_versions() -> None:
+    # inside either closure, every change to this module would re-key every committed run / evaluation
+    assert "vlnrepro.training.provenance" not in set(module_closure(*TRAINER_CODE)) | set(module_closure(*EVAL_CODE))
+
+
+def test_evaluations_record_their_machine_outside_the_key(tmp_path) -> None:
+    from tiny_world import TinyWorld
+
+    from vlnrepro.config import load_profile
+    from vlnrepro.experiments.agent_tables import AgentRunner, Row
+
+    episodes = tmp_path / "val_unseen.json.gz"
+    episodes.write_bytes(b"tiny")
+
+    class World(TinyWorld):
+        def episode_files(self):
+            return {"val_unseen": str(episodes)}
+
+    runner = AgentRunner(load_profile("smoke"), tmp_path, 0, False, world_factory=lambda *a: World())
+    row = Row("oracle:graph", "oracle", "graph", group="control")
+    first = runner.evaluate(row, "val_unseen")
+    index = json.loads((runner.run_dir(row) / "evaluations.json").read_text())
+    assert index["val_unseen"]["machine"] == pv.machine_label()
+    index["val_unseen"]["machine"] = "another machine"  # provenance only: the cached evaluation is still reused
+    (runner.run_dir(row) / "evaluations.json").write_text(json.dumps(index))
+    assert runner.evaluate(row, "val_unseen") == first
+    assert json.loads((runner.run_dir(row) / "evaluations.json").read_text())["val_unseen"]["machine"] == "another machine"
+
+
+def test_train_command_records_the_machine_before_training(tmp_path, monkeypatch) -> None:
+    import argparse
+
+    from vlnrepro.training import cli, trainer
+
+    seen = {}
+
+    def fake_train(spec, out, world, progress=True):
+        seen["entries"] = json.loads((out / pv.MACHINES_FILE).read_text())  # written before training starts
+        return {"epochs_done": 0}
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(cli, "World", lambda *a, **k: None)
+    monkeypatch.setattr(trainer, "train", fake_train)
+    args = argparse.Namespace(profile="smoke", dataset="r2r", agent="cma", actions="graph", variant="", seed=0, epochs=None)
+    cli.train_command(args)
+    (entry,) = seen["entries"]
+    assert entry["event"] == "train" and entry["from_epoch"] == 0 and entry["processes"] == 1
+    assert entry["cpu"] == pv.machine_info()["cpu"]
