@@ -67,6 +67,12 @@ def test_closeness_claim():
     evals = {"1": _stats(a), "2": _stats(b), "3": _stats(np.zeros(600))}
     assert within("close", evals, "1", "2", "SR", 5.0).verdict() == "held"
     assert within("far", evals, "1", "3", "SR", 5.0).verdict() == "not held"
+    # ci95 is the interval of the margin (tolerance - |difference|): it holds the margin, and its sign is the verdict
+    for other, tol in (("2", 5.0), ("3", 5.0), ("3", 50.0), ("2", 1.0)):
+        c = within("c", evals, "1", other, "SR", tol)
+        lo, hi = c.ci95
+        assert lo <= c.margin <= hi
+        assert c.verdict() == ("held" if lo > 0 else "not held" if hi < 0 else "inconclusive")
 
 
 def test_table4_claims_skip_missing_rows():

@@ -132,3 +132,15 @@ def test_verdict_table_collects_all_notebooks(tmp_path):
     assert t["notebook"].tolist() == ["nb1", "nb1", "nb2"]
     assert t["held"].tolist() == [True, True, False]
     assert verdict_table({}).empty
+
+
+def test_markdown_cells_escape_pipes_so_every_row_keeps_its_columns() -> None:
+    import pandas as pd
+
+    from vlnrepro.experiments.results import to_markdown
+
+    df = pd.DataFrame({"claim": ["|SR #2 - SR #1| within 5", "already \\| escaped", "two\nlines"], "margin": [1.0, 2.0, 3.0]})
+    lines = to_markdown(df).splitlines()
+    split = lambda line: [c for c in __import__("re").split(r"(?<!\\)\|", line)][1:-1]  # noqa: E731
+    assert all(len(split(line)) == 2 for line in lines)
+    assert "\\|SR #2 - SR #1\\|" in lines[2] and "already \\| escaped" in lines[3] and "two lines" in lines[4]

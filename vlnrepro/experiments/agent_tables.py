@@ -357,7 +357,9 @@ def better(evals: Mapping[str, Mapping[str, Mapping[str, Any]]], winner: str, lo
 def within(name: str, evals: Mapping[str, Mapping[str, Mapping[str, Any]]], a: str, b: str, metric: str, tolerance: float,
            seed: int = 0, id: str = "") -> Claim:
     """Closeness: held when the paired 95% interval of metric(b) - metric(a) lies inside +-tolerance, not held when
-    it lies wholly outside, inconclusive otherwise (margin = tolerance - |estimate|)."""
+    it lies wholly outside, inconclusive otherwise. Margin = tolerance - |estimate| and ci95 is the interval of that
+    margin (tolerance - the largest / smallest |difference| the difference's interval allows), so held <=> ci95 > 0
+    and not held <=> ci95 < 0, as for every other claim; the difference itself is in the detail."""
     iv = paired(evals[a], evals[b], metric, seed)
     if -tolerance < iv.lo and iv.hi < tolerance:
         outcome = HELD
@@ -365,9 +367,11 @@ def within(name: str, evals: Mapping[str, Mapping[str, Mapping[str, Any]]], a: s
         outcome = NOT_HELD
     else:
         outcome = INCONCLUSIVE
+    nearest = 0.0 if iv.lo <= 0.0 <= iv.hi else min(abs(iv.lo), abs(iv.hi))
+    margin_ci = (float(tolerance - max(abs(iv.lo), abs(iv.hi))), float(tolerance - nearest))
     return Claim(name, outcome == HELD, float(tolerance - abs(iv.estimate)),
                  f"{metric} #{b} - #{a} = {iv.estimate:+.2f} [{iv.lo:+.2f}, {iv.hi:+.2f}] vs +-{tolerance:g} over {iv.n_units} episodes",
-                 outcome, (iv.lo, iv.hi), id)
+                 outcome, margin_ci, id)
 
 
 def above(stats: Mapping[str, Mapping[str, Any]], metric: str, threshold: float, seed: int = 0) -> Claim:

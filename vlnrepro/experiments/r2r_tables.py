@@ -91,7 +91,7 @@ def table1claims_of_rows(evals: Mapping[str, Mapping[str, Any]], times: Mapping[
         ("T1.select", "view selection helps (SR and SPL #1 > #3, #2 > #4)", ["1", "2", "3", "4"],
          lambda: [better(evals, w, lo, m, seed) for w, lo in (("1", "3"), ("2", "4")) for m in ("SR", "SPL")]),
         ("T1.close", "knowing navigable directions gets close to the graph (|SR #2 - SR #1| within 5 points)", ["1", "2"],
-         lambda: [within("SR #2 vs #1", evals, "1", "2", "SR", 5.0, seed)]),
+         lambda: [within("5 - |SR #2 - SR #1|", evals, "1", "2", "SR", 5.0, seed)]),
     ]
     claims, missing = claims_of_rows(specs, {k for k, v in evals.items() if v})
     tc, tm = claims_of_rows([("T1.time", "teleportation is faster (Time #1 < #2, #3 < #4)", ["1", "2", "3", "4"],

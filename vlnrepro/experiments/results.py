@@ -159,13 +159,19 @@ def to_markdown(df: pd.DataFrame, floatfmt: str = ".2f") -> str:
     def fmt(v: Any) -> str:
         if isinstance(v, (float, np.floating)):
             return "" if np.isnan(v) else format(float(v), floatfmt)
-        return str(v)
+        return _cell(str(v))
 
+    header = [_cell(h) for h in header]
     lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
     for idx, row in df.iterrows():
         cells = ([fmt(idx)] if show_index else []) + [fmt(v) for v in row.tolist()]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
+
+
+def _cell(text: str) -> str:
+    """A markdown table cell's text: '|' escaped (a claim's '|SR #2 - SR #1|' would split the row), newlines as spaces."""
+    return text.replace("\\|", "|").replace("|", "\\|").replace("\r", " ").replace("\n", " ")
 
 
 def write_table(df: pd.DataFrame, output_dir: str | Path, name: str, floatfmt: str = ".2f") -> tuple[Path, Path]:
