@@ -144,3 +144,22 @@ def test_markdown_cells_escape_pipes_so_every_row_keeps_its_columns() -> None:
     split = lambda line: [c for c in __import__("re").split(r"(?<!\\)\|", line)][1:-1]  # noqa: E731
     assert all(len(split(line)) == 2 for line in lines)
     assert "\\|SR #2 - SR #1\\|" in lines[2] and "already \\| escaped" in lines[3] and "two lines" in lines[4]
+
+
+def test_claims_not_run_lists_expected_ids_without_an_answer_and_counts_them() -> None:
+    from vlnrepro.experiments import PAPER_CLAIMS, claims_not_run, verdict_counts, verdict_table
+
+    claims = {"01_table1_high_level_actions": [{"id": "T1.close", "name": "T1.close", "held": False, "margin": -1.0,
+                                                "verdict": "not held"}],
+              "04_table4_graph_vs_predictor": [{"id": "S.random.4", "name": "S.random.4", "held": True, "margin": 2.0,
+                                                "verdict": "held"}]}
+    missing = claims_not_run(claims)
+    assert "T1.close" not in set(missing["id"]) and "S.random" not in set(missing["id"])  # S.random.4 answers S.random
+    assert {"T1.select", "T1.time", "T6.sota", "A2.slide"} <= set(missing["id"])
+    assert len(missing) == len(PAPER_CLAIMS) - 2 and set(missing["verdict"]) == {"not run"}
+    assert dict(zip(missing["id"], missing["notebook"]))["T2.time"] == "02_table2_fixed_forward_distance"
+    counts = verdict_counts(verdict_table(claims), missing).set_index("notebook")
+    assert counts.loc["all", "claims"] == 2 and counts.loc["all", "not run"] == len(PAPER_CLAIMS) - 2
+    assert counts.loc["01_table1_high_level_actions", "not run"] == 2 and counts.loc["01_table1_high_level_actions", "not held"] == 1
+    assert list(verdict_counts(verdict_table(claims)).columns) == ["notebook", "held", "not held", "inconclusive", "claims"]
+    assert claims_not_run({}, {"X.1": ("nb", "text")})["id"].tolist() == ["X.1"]

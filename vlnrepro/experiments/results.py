@@ -129,18 +129,61 @@ def verdict_table(claims_json: dict[str, list[dict[str, Any]]]) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=["notebook", "id", "claim", "held", "verdict", "margin", "ci95", "detail"])
 
 
-def verdict_counts(table: pd.DataFrame) -> pd.DataFrame:
-    """Claims per verdict (held / not held / inconclusive) per notebook, with a total row."""
-    if table.empty:
-        return pd.DataFrame(columns=["notebook", "held", "not held", "inconclusive", "claims"])
-    counts = pd.crosstab(table["notebook"], table["verdict"].str.lower())
-    for v in ("held", "not held", "inconclusive"):
+# The paper's claims the agent notebooks judge (EXPERIMENTS.md §6): id -> (notebook, claim). A claims.json entry
+# answers an id when its own id is the id or starts with "<id>." (S.random.4 answers S.random).
+PAPER_CLAIMS: dict[str, tuple[str, str]] = {
+    "T1.select": ("01_table1_high_level_actions", "view selection helps: SR and SPL of #1 > #3 and of #2 > #4"),
+    "T1.close": ("01_table1_high_level_actions", "knowing navigable directions gets close to the graph: |SR #2 - SR #1| within 5 points"),
+    "T1.time": ("01_table1_high_level_actions", "teleportation is faster: Time #1 < #2 and #3 < #4"),
+    "T2.select": ("02_table2_fixed_forward_distance", "view selection beats no selection at every forward distance: SR and SPL of #5 > #1, #6 > #2, #7 > #3, #8 > #4"),
+    "T2.time": ("02_table2_fixed_forward_distance", "longer forward steps are faster: Time decreases with D in both groups"),
+    "T4.graph": ("04_table4_graph_vs_predictor", "graph beats low-level for both agents: SPL #1 > #5, #6 > #10"),
+    "T4.transfer": ("04_table4_graph_vs_predictor", "a graph-trained agent loses when run with predicted waypoints: SPL #2 < #1, #7 < #6"),
+    "T4.trainpred": ("04_table4_graph_vs_predictor", "training with the predictor beats graph transfer: SPL #3 > #2, #8 > #7"),
+    "T4.aug": ("04_table4_graph_vs_predictor", "waypoint augmentation helps: SR and SPL #4 > #3, #9 > #8"),
+    "T4.gap": ("04_table4_graph_vs_predictor", "predicted waypoints close the discrete-continuous gap: SPL #4 > #5 and #9 > #10, and VLN-BERT's gain > CMA's"),
+    "T4.cma_aug_vs_graph": ("04_table4_graph_vs_predictor", "CMA with augmented waypoints reaches CMA on the graph: SPL #4 >= #1 - 1 point"),
+    "T5.sota": ("05_table5_r2r_ce_comparison", "on test, both our agents beat the low-level CMA (VLN-CE row) in SR and SPL"),
+    "T5.bert": ("05_table5_r2r_ce_comparison", "on test, VLN-BERT >= CMA in SPL"),
+    "T6.sota": ("06_table6_rxr_ce_comparison", "RxR test: both our agents beat the low-level CMA in SR, SPL, nDTW, SDTW"),
+    "A1.mp3d": ("tableA1_agents_mp3d_vs_habitat_graphs", "agents on the raw MP3D-like graph reach higher SR than on the constructed graph (seen and unseen)"),
+    "A2.slide": ("tableA2_rxr_sliding", "sliding helps RxR agents: SR and SPL with sliding > without, both agents"),
+    "S.language": ("04_table4_graph_vs_predictor", "the trained agents beat their no-language variants (SR, predictor-aug)"),
+    "S.random": ("04_table4_graph_vs_predictor", "every trained agent beats the random agent of its action space (SR)"),
+    "S.oracle": ("04_table4_graph_vs_predictor", "oracle SR >= 95% for every action space on val_unseen"),
+}
+
+
+def claims_not_run(claims_json: dict[str, list[dict[str, Any]]], expected: dict[str, tuple[str, str]] | None = None
+                   ) -> pd.DataFrame:
+    """The expected claims (default PAPER_CLAIMS) that no claims.json entry answers: notebook, id, claim, verdict
+    'not run' (their rows are not trained or not evaluated yet; the notebook prints which rows are missing)."""
+    ids = {str(c.get("id", "")) for cs in claims_json.values() for c in cs}
+    answered = lambda cid: any(i == cid or i.startswith(cid + ".") for i in ids)  # noqa: E731
+    rows = [{"notebook": nb, "id": cid, "claim": text, "verdict": "not run"}
+            for cid, (nb, text) in (expected if expected is not None else PAPER_CLAIMS).items() if not answered(cid)]
+    return pd.DataFrame(rows, columns=["notebook", "id", "claim", "verdict"])
+
+
+def verdict_counts(table: pd.DataFrame, not_run: pd.DataFrame | None = None) -> pd.DataFrame:
+    """Claims per verdict (held / not held / inconclusive) per notebook, with a total row; `claims` counts the
+    judged ones. With `not_run` (claims_not_run) a 'not run' column counts the expected claims still missing."""
+    verdicts = ["held", "not held", "inconclusive"]
+    columns = ["notebook", *verdicts, *(["not run"] if not_run is not None else []), "claims"]
+    parts = [table[["notebook", "verdict"]]] if not table.empty else []
+    if not_run is not None and not not_run.empty:
+        parts.append(not_run[["notebook", "verdict"]])
+    if not parts:
+        return pd.DataFrame(columns=columns)
+    both = pd.concat(parts, ignore_index=True)
+    counts = pd.crosstab(both["notebook"], both["verdict"].str.lower())
+    for v in columns[1:-1]:
         if v not in counts:
             counts[v] = 0
-    counts = counts[["held", "not held", "inconclusive"]]
+    counts = counts[columns[1:-1]]
     counts.loc["all"] = counts.sum()
-    counts["claims"] = counts.sum(axis=1)
-    return counts.reset_index().rename(columns={"index": "notebook"})
+    counts["claims"] = counts[verdicts].sum(axis=1)
+    return counts.reset_index().rename(columns={"index": "notebook", "verdict": "notebook"})[columns]
 
 
 def table_links(output_dir: str | Path) -> pd.DataFrame:
