@@ -89,6 +89,21 @@ def test_table6_claims():
     assert claims == [] and missing[0].startswith("T6.sota") and "vlnce" in missing[0]
 
 
+def test_table6_sanity_claims_on_rxr_val_unseen():
+    base, win, _ = _win_tie()
+    unseen = {"vlnce": _stats(win), "cma": _stats(win), "vlnbert": _stats(base), "random:predictor": _stats(base),
+              "random:lowlevel": _stats(np.zeros(300)), "oracle:predictor": _stats(np.ones(300)),
+              "oracle:lowlevel": _stats(np.r_[np.ones(200), np.zeros(100)])}
+    claims, missing = ct.table6_sanity_claims(unseen)
+    got = {c.id: c.verdict() for c in claims}
+    assert not missing
+    assert got == {"S.random.rxr:vlnce": "held", "S.random.rxr:cma": "held", "S.random.rxr:vlnbert": "inconclusive",
+                   "S.oracle.rxr:predictor": "held", "S.oracle.rxr:lowlevel": "not held"}
+    claims, missing = ct.table6_sanity_claims({"cma": _stats(win)})
+    assert claims == [] and any(m.startswith("S.random.rxr:cma") and "random:predictor" in m for m in missing)
+    assert {r.row for r in ct.TABLE6_CONTROLS} == {"oracle:predictor", "oracle:lowlevel", "random:predictor", "random:lowlevel"}
+
+
 def test_tableA2_claims():
     base, win, same = _win_tie()
     unseen = {"CMA:noslide": _stats(base), "CMA:slide": _stats(win), "VLN-BERT:noslide": _stats(base), "VLN-BERT:slide": _stats(win)}
@@ -228,7 +243,10 @@ def test_table6_and_a2_pipelines_run_every_rxr_row(monkeypatch):
     assert {(c[1], c[2]) for c in _FakeRunner.calls if c[0] == "evaluate"} >= {(r.run_id(0), s) for r in ct.TABLE6_ROWS for s in ct.TABLE6_SPLITS}
     assert list(res.table["method"][:3]) == ["VLN-CE", "Ours (CMA)", "Ours (VLN-BERT)"]
     assert list(res.table["test_episodes"][:3]) == [40, 40, 40]
-    assert [c.id for c in res.claims] == ["T6.sota"] and res.claims[0].verdict() == "held" and not res.not_run
+    assert [c.id for c in res.claims][:2] == ["T6.sota", "S.oracle.rxr:predictor"] and res.claims[0].verdict() == "held"
+    # the fake runner has no random rows and no low-level oracle: those sanity claims are listed as not run, nothing else
+    assert sorted(m.split(" ")[0] for m in res.not_run) == ["S.oracle.rxr:lowlevel", "S.random.rxr:cma", "S.random.rxr:vlnbert",
+                                                            "S.random.rxr:vlnce"]
     assert set(res.files) == {"vlnce", "cma", "vlnbert"} and res.files["cma"].endswith("inference_test_rxr.jsonl")
     _FakeRunner.calls = []
     a2 = ct.tableA2("smoke", "unused")
@@ -240,7 +258,8 @@ def test_table6_and_a2_pipelines_run_every_rxr_row(monkeypatch):
     _FakeRunner.calls = []
     part = ct.table6("smoke", "unused", rows=["cma", "oracle:predictor"])
     assert {c[1] for c in _FakeRunner.calls} == {"rxr-cma-predictor-aug-s0", "rxr-oracle-predictor-s0"}
-    assert set(part.files) == {"cma"} and not part.claims and part.not_run[0].startswith("T6.sota")
+    assert set(part.files) == {"cma"} and part.not_run[0].startswith("T6.sota")
+    assert [c.id for c in part.claims] == ["S.oracle.rxr:predictor"]  # the one sanity claim its rows can judge
     _FakeRunner.calls = []
     part = ct.tableA2("smoke", "unused", rows=["CMA:noslide", "CMA:slide"])
     assert {c[1] for c in _FakeRunner.calls} == {"rxr-cma-predictor-aug-s0", "rxr-cma-predictor-aug-sliding-s0"}

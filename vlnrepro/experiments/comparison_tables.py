@@ -22,11 +22,12 @@ import numpy as np
 import pandas as pd
 
 from vlnrepro.config import Profile, load_profile
-from vlnrepro.experiments.agent_tables import AgentRunner, Row, agent_table, better, contrast, pick_rows, row_metrics
+from vlnrepro.experiments.agent_tables import AgentRunner, Row, above, agent_table, better, contrast, pick_rows, row_metrics
 from vlnrepro.experiments.claims import bootstrap_claim
 from vlnrepro.experiments.r2r_tables import claims_of_rows
 from vlnrepro.experiments.results import Claim
 from vlnrepro.experiments.table4 import PAPER_ROWS as TABLE4_ROWS
+from vlnrepro.experiments.table4 import RANDOM_OF_SPACE
 from vlnrepro.io_utils import atomic_write_text
 
 PAPER_ONLY = "paper only"
@@ -47,9 +48,12 @@ TABLE6_ROWS: tuple[Row, ...] = (Row("vlnce", "cma", "lowlevel", dataset="rxr", l
                                 Row("cma", "cma", "predictor-aug", dataset="rxr", label="CMA"),
                                 Row("vlnbert", "vlnbert", "predictor-aug", dataset="rxr", label="VLN-BERT"))
 TABLE6_METHODS = {"vlnce": "VLN-CE", "cma": "Ours (CMA)", "vlnbert": "Ours (VLN-BERT)"}
-# beyond the paper: the RxR oracle of each evaluated action space (upper bound; needs no training)
-TABLE6_CONTROLS: tuple[Row, ...] = tuple(Row(f"oracle:{a}", "oracle", a, dataset="rxr", group="control", label="oracle")
-                                         for a in ("predictor", "lowlevel"))
+# beyond the paper: the RxR oracle (upper bound) and the random agent (floor) of each evaluated action space (no
+# training), for the sanity claims S.oracle / S.random on RxR (EXPERIMENTS.md §6)
+TABLE6_SPACES = ("predictor", "lowlevel")
+TABLE6_CONTROLS: tuple[Row, ...] = (
+    *(Row(f"oracle:{a}", "oracle", a, dataset="rxr", group="control", label="oracle") for a in TABLE6_SPACES),
+    *(Row(f"random:{a}", "random", a, dataset="rxr", group="control", label="random") for a in TABLE6_SPACES))
 INFERENCE_FILE = "inference_{split}_rxr.jsonl"  # VLN-CE's RxR leaderboard format, in the run folder
 R2R_INFERENCE_FILE = "inference_{split}_r2r.json"  # VLN-CE's R2R leaderboard format, in the run folder (Table 5)
 
@@ -157,6 +161,17 @@ def table6_claims(test: Mapping[str, Mapping[str, Any]], seed: int = 0) -> tuple
     return claims_of_rows(specs, {k for k, v in test.items() if v})
 
 
+def table6_sanity_claims(unseen: Mapping[str, Mapping[str, Any]], seed: int = 0) -> tuple[list[Claim], list[str]]:
+    """S.random and S.oracle on RxR val_unseen (unseen: row id -> per-episode stats): every trained Table 6 row beats
+    the random agent of its evaluated action space in SR, and the RxR oracle reaches SR >= 95% in each space."""
+    specs = [(f"S.random.rxr:{r.row}", f"RxR row {r.row} beats the random agent of its action space (SR, val_unseen)",
+              [r.row, RANDOM_OF_SPACE[r.evaluated_actions]],
+              lambda w=r.row, lo=RANDOM_OF_SPACE[r.evaluated_actions]: [better(unseen, w, lo, "SR", seed)]) for r in TABLE6_ROWS]
+    specs += [(f"S.oracle.rxr:{a}", f"RxR oracle SR >= 95% with {a} actions (val_unseen)", [f"oracle:{a}"],
+               lambda a=a: [above(unseen[f"oracle:{a}"], "SR", 95.0, seed)]) for a in TABLE6_SPACES]
+    return claims_of_rows(specs, {k for k, v in unseen.items() if v})
+
+
 def tableA2_claims(unseen: Mapping[str, Mapping[str, Any]], seed: int = 0) -> tuple[list[Claim], list[str]]:
     """A2.slide on RxR val_unseen: SR and SPL with sliding > without, both agents."""
     specs = [("A2.slide", "sliding helps RxR agents: SR and SPL with sliding > without, both agents",
@@ -251,7 +266,7 @@ def table5(profile: str, output_dir: str | Path, seed: int = 0, progress: bool =
 def table6(profile: str, output_dir: str | Path, seed: int = 0, controls: bool = True, progress: bool = True,
            rows: Sequence[str] | None = None) -> ComparisonResult:
     """Table 6: low-level CMA (VLN-CE), CMA and VLN-BERT predictor-aug trained on the RxR benchmark, on RxR val_unseen and
-    test (+ the RxR oracles as controls); T6.sota on test; the test trajectories of trained rows in the RxR leaderboard
+    test (+ the RxR oracle and random agents as controls); T6.sota on test, S.random / S.oracle on RxR val_unseen; the test trajectories of trained rows in the RxR leaderboard
     format in their run folders. Rows the profile's RxR benchmark cannot feed are listed in not_run with the reason.
     rows: row ids to regenerate (None = all, controls included when `controls`)."""
     from vlnrepro.experiments.paper import paper_table
@@ -267,6 +282,9 @@ def table6(profile: str, output_dir: str | Path, seed: int = 0, controls: bool =
     table = with_methods(agent_table(rows, evals, TABLE6_SPLITS, TABLE6_COLUMNS), TABLE6_METHODS)
     table = add_paper_only(table, paper_table("table6"), TABLE6_METHODS)
     claims, missing = table6_claims(_have(evals, "test"), seed)
+    if controls:
+        sanity, sanity_missing = table6_sanity_claims(_have(evals, "val_unseen"), seed)
+        claims, missing = claims + sanity, missing + sanity_missing
     notes = [f"row {r}: {why}" for r, why in blocked.items()]
     notes += [f"split {s}: the {prof.name} RxR benchmark does not build it" for s in missing_splits(prof, TABLE6_SPLITS)]
     return ComparisonResult(table, claims, missing + notes, evals, dict(runner.timings), files)
