@@ -183,7 +183,7 @@ def verdict_counts(table: pd.DataFrame, not_run: pd.DataFrame | None = None) -> 
     counts = counts[columns[1:-1]]
     counts.loc["all"] = counts.sum()
     counts["claims"] = counts[verdicts].sum(axis=1)
-    return counts.reset_index().rename(columns={"index": "notebook", "verdict": "notebook"})[columns]
+    return counts.reset_index().rename(columns={"index": "notebook"})[columns]
 
 
 def table_links(output_dir: str | Path) -> pd.DataFrame:

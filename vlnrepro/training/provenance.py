@@ -14,7 +14,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, Mapping
 
-from vlnrepro.io_utils import atomic_write_json, read_json
+from vlnrepro.io_utils import DataError, atomic_write_json, read_json
 
 MACHINES_FILE = "machines.json"
 ISA_FLAGS = ("avx", "avx2", "fma", "avx512f", "avx512_vnni", "avx512_bf16", "amx_tile")  # what changes float kernels
@@ -54,7 +54,8 @@ def machine_info() -> dict[str, Any]:
     import numpy as np
     import torch
 
-    return {"cpu": cpu_model(), "isa": isa_flags(), "cpus": os.cpu_count() or 0, "python": sys.version.split()[0],
+    cpuinfo = _read("/proc/cpuinfo")
+    return {"cpu": cpu_model(cpuinfo), "isa": isa_flags(cpuinfo), "cpus": os.cpu_count() or 0, "python": sys.version.split()[0],
             "torch": torch.__version__, "numpy": np.__version__, "system": platform.system()}
 
 
@@ -83,7 +84,7 @@ def record_training(run_dir: str | Path, spec_digest: str, processes: int = 1, i
     path = run_dir / MACHINES_FILE
     entries = read_json(path) if path.exists() else []
     if not isinstance(entries, list):
-        raise ValueError(f"{path}: expected a JSON list of machine entries, got {type(entries).__name__}")
+        raise DataError(path, "<document>", f"expected a JSON list of machine entries, got {type(entries).__name__}")
     entries.append({"event": "train", "from_epoch": done, "processes": int(processes), "spec": spec_digest,
                     "started_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"), **dict(info or machine_info())})
     run_dir.mkdir(parents=True, exist_ok=True)
