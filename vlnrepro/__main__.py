@@ -9,8 +9,26 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import Callable, TypeVar
 
 from vlnrepro.config import PROFILES
+
+T = TypeVar("T")
+
+
+def _guarded(command: str, call: Callable[[], T]) -> tuple[int, T | None]:
+    """Run `call`; print an error naming the sub-command and give its exit code: 1 for bad data (DataError, a
+    missing file: checked first, as DataError is a ValueError), 2 for bad arguments (ValueError)."""
+    from vlnrepro.io_utils import DataError
+
+    try:
+        return 0, call()
+    except (DataError, FileNotFoundError) as exc:
+        print(f"vlnrepro {command}: error: {exc}", file=sys.stderr)
+        return 1, None
+    except (NotImplementedError, ValueError) as exc:
+        print(f"vlnrepro {command}: error: {exc}", file=sys.stderr)
+        return 2, None
 
 
 def _add_reproduce(sub: argparse._SubParsersAction) -> None:
@@ -96,16 +114,13 @@ def _export_predictor(args: argparse.Namespace) -> int:
 def _compare(args: argparse.Namespace) -> int:
     """Print B - A with its 95% interval and the verdict of 'B > A' per metric; errors are printed."""
     from vlnrepro.experiments.agent_tables import METRICS
-    from vlnrepro.io_utils import DataError
     from vlnrepro.training.compare import compare_episode_files
 
     rates = {key for key, scale in METRICS.values() if scale == 100.0}  # fractions printed in points, as the tables do
     for metric in args.metric or ["success", "spl", "ndtw"]:
-        try:
-            res = compare_episode_files(args.a, args.b, metric, seed=args.seed)
-        except (DataError, FileNotFoundError) as exc:
-            print(f"vlnrepro compare: error: {exc}", file=sys.stderr)
-            return 1
+        rc, res = _guarded("compare", lambda: compare_episode_files(args.a, args.b, metric, seed=args.seed))
+        if res is None:
+            return rc
         iv, scale = res.interval, 100.0 if metric in rates else 1.0
         print(f"{metric}: B - A = {iv.estimate * scale:+.2f} [{iv.lo * scale:+.2f}, {iv.hi * scale:+.2f}] "
               f"({'points' if scale == 100.0 else 'units'}, 95%, {res.shared} shared episodes; only A {res.only_a}, only B {res.only_b}); "
@@ -135,7 +150,6 @@ def _reproduce(args: argparse.Namespace) -> int:
 
 def _evaluate(args: argparse.Namespace) -> int:
     """Evaluate an agent on a dataset file or a benchmark split; errors are printed (2: bad arguments, 1: bad data)."""
-    from vlnrepro.io_utils import DataError
     from vlnrepro.training import evaluate as ev
     from vlnrepro.training.result_files import run_id
 
@@ -147,25 +161,28 @@ def _evaluate(args: argparse.Namespace) -> int:
     if args.agent is None:
         print("vlnrepro evaluate: error: --agent oracle | random is required with --dataset-file", file=sys.stderr)
         return 2
-    try:
+
+    def spec() -> "ev.EvalSpec":
         ev.check_supported(args.agent, args.actions, args.run)
         cell = args.navmesh_cell
         if cell is None:
             from vlnrepro.config import load_profile
 
             cell = load_profile(args.profile).env.navmesh_cell if args.profile else 0.05
-        spec = ev.EvalSpec(args.agent, args.actions, args.dataset, args.seed,
+        return ev.EvalSpec(args.agent, args.actions, args.dataset, args.seed,
                            args.max_steps if args.max_steps is not None else ev.LOWLEVEL_MAX_STEPS, cell)
-    except (NotImplementedError, ValueError) as exc:
-        print(f"vlnrepro evaluate: error: {exc}", file=sys.stderr)
-        return 2
+
+    rc, eval_spec = _guarded("evaluate", spec)
+    if eval_spec is None:
+        return rc
     out = args.out if args.out is not None else Path("results") / "eval" / run_id(args.dataset, args.agent, args.actions, args.seed)
-    try:
-        resolver = ev.make_resolver(args.scenes_dir, args.profile, args.cache_dir)
-        paths = ev.run_evaluation(args.dataset_file, out, resolver, spec, args.gt_file, args.split)
-    except (DataError, FileNotFoundError) as exc:
-        print(f"vlnrepro evaluate: error: {exc}", file=sys.stderr)
-        return 1
+    rc, paths = _guarded("evaluate", lambda: ev.run_evaluation(args.dataset_file, out, ev.make_resolver(args.scenes_dir, args.profile, args.cache_dir),
+                                                               eval_spec, args.gt_file, args.split))
+    return _print_evaluation(paths) if paths is not None else rc
+
+
+def _print_evaluation(paths: dict[str, Path]) -> int:
+    """Print an evaluation's files and its aggregate metrics; exit code 0."""
     for name, path in paths.items():
         print(f"{name}: {path}")
     agg = json.loads(paths["stats"].read_text(encoding="utf-8"))
@@ -175,7 +192,6 @@ def _evaluate(args: argparse.Namespace) -> int:
 
 def _evaluate_benchmark(args: argparse.Namespace) -> int:
     """Evaluate on the profile's benchmark split (trained run or control agent)."""
-    from vlnrepro.io_utils import DataError
     from vlnrepro.training.cli import evaluate_benchmark
 
     if args.profile is None or args.split is None:
@@ -184,69 +200,38 @@ def _evaluate_benchmark(args: argparse.Namespace) -> int:
     if args.run is None and args.agent is None:
         print("vlnrepro evaluate: error: give --run RUN_ID or --agent oracle | random", file=sys.stderr)
         return 2
-    try:
-        paths = evaluate_benchmark(args)
-    except ValueError as exc:
-        print(f"vlnrepro evaluate: error: {exc}", file=sys.stderr)
-        return 2
-    except (DataError, FileNotFoundError) as exc:
-        print(f"vlnrepro evaluate: error: {exc}", file=sys.stderr)
-        return 1
-    for name, path in paths.items():
-        print(f"{name}: {path}")
-    agg = json.loads(paths["stats"].read_text(encoding="utf-8"))
-    print(" ".join(f"{k}={v:.3f}" if isinstance(v, float) else f"{k}={v}" for k, v in agg.items()))
-    return 0
+    rc, paths = _guarded("evaluate", lambda: evaluate_benchmark(args))
+    return _print_evaluation(paths) if paths is not None else rc
 
 
 def _evaluate_file_engine(args: argparse.Namespace) -> int:
     """Any action space / a trained run on an episode file over real meshes (vlnrepro.training.cli)."""
-    from vlnrepro.io_utils import DataError
     from vlnrepro.training.cli import evaluate_episode_file
 
-    try:
-        paths = evaluate_episode_file(args)
-    except ValueError as exc:
-        print(f"vlnrepro evaluate: error: {exc}", file=sys.stderr)
-        return 2
-    except (DataError, FileNotFoundError) as exc:
-        print(f"vlnrepro evaluate: error: {exc}", file=sys.stderr)
-        return 1
-    for name, path in paths.items():
+    rc, paths = _guarded("evaluate", lambda: evaluate_episode_file(args))
+    for name, path in (paths or {}).items():
         print(f"{name}: {path}")
-    return 0
+    return rc
 
 
 def _inference(args: argparse.Namespace) -> int:
     """Write a trained run's trajectories in a leaderboard format; errors are printed."""
-    from vlnrepro.io_utils import DataError
     from vlnrepro.training.cli import inference_command
 
-    try:
-        print(inference_command(args))
-    except ValueError as exc:
-        print(f"vlnrepro inference: error: {exc}", file=sys.stderr)
-        return 2
-    except (DataError, FileNotFoundError) as exc:
-        print(f"vlnrepro inference: error: {exc}", file=sys.stderr)
-        return 1
-    return 0
+    rc, path = _guarded("inference", lambda: inference_command(args))
+    if rc == 0:
+        print(path)
+    return rc
 
 
 def _export_benchmark(args: argparse.Namespace) -> int:
     """Export the profile's benchmark; errors are printed (2: bad arguments, 1: bad data)."""
     from vlnrepro.config import load_profile
     from vlnrepro.data.export import export_benchmark
-    from vlnrepro.io_utils import DataError
 
-    try:
-        manifest = export_benchmark(load_profile(args.profile), args.out, args.seed, args.cache_dir)
-    except (DataError, FileNotFoundError) as exc:
-        print(f"vlnrepro export-benchmark: error: {exc}", file=sys.stderr)
-        return 1
-    except ValueError as exc:
-        print(f"vlnrepro export-benchmark: error: {exc}", file=sys.stderr)
-        return 2
+    rc, manifest = _guarded("export-benchmark", lambda: export_benchmark(load_profile(args.profile), args.out, args.seed, args.cache_dir))
+    if manifest is None:
+        return rc
     counts = ", ".join(f"{style} {split} {d['n_episodes']}" for style, splits in manifest["datasets"].items() for split, d in splits.items())
     print(f"{len(manifest['scenes'])} houses, episodes: {counts}")
     print(f"export: {Path(args.out) / 'export.json'}")
@@ -255,36 +240,19 @@ def _export_benchmark(args: argparse.Namespace) -> int:
 
 def _train(args: argparse.Namespace) -> int:
     """Train a run; errors are printed."""
-    from vlnrepro.io_utils import DataError
     from vlnrepro.training.cli import train_command
 
-    try:
-        train_command(args)
-    except ValueError as exc:
-        print(f"vlnrepro train: error: {exc}", file=sys.stderr)
-        return 2
-    except (DataError, FileNotFoundError) as exc:
-        print(f"vlnrepro train: error: {exc}", file=sys.stderr)
-        return 1
-    return 0
+    return _guarded("train", lambda: train_command(args))[0]
 
 
 def _build_lattices(args: argparse.Namespace) -> int:
     """Prebuild feature lattices; print each house's folder, errors are printed."""
-    from vlnrepro.io_utils import DataError
     from vlnrepro.training.cli import build_lattices_command
 
-    try:
-        built = build_lattices_command(args)
-    except ValueError as exc:
-        print(f"vlnrepro build-lattices: error: {exc}", file=sys.stderr)
-        return 2
-    except (DataError, FileNotFoundError) as exc:
-        print(f"vlnrepro build-lattices: error: {exc}", file=sys.stderr)
-        return 1
-    for sid, path in built.items():
+    rc, built = _guarded("build-lattices", lambda: build_lattices_command(args))
+    for sid, path in (built or {}).items():
         print(f"{sid}: {path}")
-    return 0
+    return rc
 
 
 def main(argv: list[str] | None = None) -> int:
