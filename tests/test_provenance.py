@@ -81,6 +81,28 @@ def test_evaluations_record_their_machine_outside_the_key(tmp_path) -> None:
     assert json.loads((runner.run_dir(row) / "evaluations.json").read_text())["val_unseen"]["machine"] == "another machine"
 
 
+def test_timings_record_their_machine_and_are_reused_while_the_key_matches(tmp_path) -> None:
+    from tiny_world import TinyWorld
+
+    from vlnrepro.config import load_profile
+    from vlnrepro.experiments.agent_tables import AgentRunner, Row
+
+    episodes = tmp_path / "val_unseen.json.gz"
+    episodes.write_bytes(b"tiny")
+
+    class World(TinyWorld):
+        def episode_files(self):
+            return {"val_unseen": str(episodes)}
+
+    runner = AgentRunner(load_profile("smoke"), tmp_path, 0, False, world_factory=lambda *a: World())
+    row = Row("oracle:graph", "oracle", "graph", group="control")
+    first = runner.time_episodes(row, "val_unseen", 2)
+    assert len(first) == 2 and all(v > 0 for v in first.values())
+    index = json.loads((runner.run_dir(row) / "evaluations.json").read_text())
+    assert index["time:val_unseen:2"]["machine"] == pv.machine_label()
+    assert runner.time_episodes(row, "val_unseen", 2) == first  # cached: the same seconds, not a new timing
+
+
 def test_train_command_records_the_machine_before_training(tmp_path, monkeypatch) -> None:
     import argparse
 

@@ -159,14 +159,27 @@ class AgentRunner:
                "code": code_version(*EVAL_CODE), "profile_env": asdict(self.profile.env)}
         return result_files.spec_digest(doc)
 
+    def _actor(self, row: Row, out: Path, world: Any) -> tuple[Any, Any, str, str, Any]:
+        """What runs a row's episodes in a World: (action space capped as in training, trained policy or None, agent
+        name for the engine, instruction tokens, predictor or None)."""
+        from vlnrepro.agents.action_spaces import action_space, capped
+        from vlnrepro.training.trainer import action_cap, load_trained_policy, tokens_kind
+
+        space = capped(action_space(row.evaluated_actions), action_cap(self.profile))
+        policy, agent, tokens = None, row.agent, "words"
+        if row.trained:
+            spec, policy = load_trained_policy(out, world)
+            agent, tokens = "network", tokens_kind(spec.agent)
+        predictor = world.predictor() if space.needs_predictor else None
+        return space, policy, agent, tokens, predictor
+
     def evaluate(self, row: Row, split: str, observations: str | None = None, limit: int = 0, extras: bool = False
                  ) -> dict[str, dict[str, Any]]:
         """Per-episode stats of the row on a split (greedy; written as result files; reused while the key matches).
 
         The EXTRA_KEYS (e.g. `escapes`) are merged in when their side file exists; extras=True re-evaluates a cached
         evaluation written before the side file was kept."""
-        from vlnrepro.agents.action_spaces import action_space, capped
-        from vlnrepro.training.trainer import action_cap, evaluate_tasks, load_trained_policy, tokens_kind
+        from vlnrepro.training.trainer import evaluate_tasks
 
         obs = observations or self.profile.training.observations
         out = self.run_dir(row)
@@ -181,12 +194,7 @@ class AgentRunner:
                 and (extra.exists() or not extras):
             return read_stats_with_extras(out, name)
         world = self.world(row.dataset, obs, row.sliding)
-        space = capped(action_space(row.evaluated_actions), action_cap(self.profile))
-        policy, agent, tokens = None, row.agent, "words"
-        if row.trained:
-            spec, policy = load_trained_policy(out, world)
-            agent, tokens = "network", tokens_kind(spec.agent)
-        predictor = world.predictor() if space.needs_predictor else None
+        space, policy, agent, tokens, predictor = self._actor(row, out, world)
         tasks = world.tasks(split, tokens, limit)
         t0 = time.perf_counter()
         per_episode, _, predictions = evaluate_tasks(tasks, space, world, policy, predictor, self.profile.training.batch_size,
@@ -210,8 +218,7 @@ class AgentRunner:
     def time_episodes(self, row: Row, split: str = "val_unseen", n: int = 10) -> dict[str, float]:
         """Seconds of exact inference (render + encode + act, one episode at a time, one process) per episode id of the
         split's first n episodes; cached in evaluations.json under its key (timings are not rerun while it matches)."""
-        from vlnrepro.agents.action_spaces import action_space, capped
-        from vlnrepro.training.trainer import action_cap, evaluate_tasks, load_trained_policy, tokens_kind
+        from vlnrepro.training.trainer import evaluate_tasks
 
         out = self.run_dir(row)
         if row.trained:
@@ -223,12 +230,7 @@ class AgentRunner:
         if index.get(name, {}).get("key") == key:
             return {str(k): float(v) for k, v in index[name]["seconds_per_episode"].items()}
         world = self.world(row.dataset, "exact", row.sliding)
-        space = capped(action_space(row.evaluated_actions), action_cap(self.profile))
-        policy, agent, tokens = None, row.agent, "words"
-        if row.trained:
-            spec, policy = load_trained_policy(out, world)
-            agent, tokens = "network", tokens_kind(spec.agent)
-        predictor = world.predictor() if space.needs_predictor else None
+        space, policy, agent, tokens, predictor = self._actor(row, out, world)
         seconds = {}
         for task in world.tasks(split, tokens, n):
             t0 = time.perf_counter()
