@@ -70,3 +70,58 @@ def test_tableA1_claim_names_the_split_of_each_part():
     for split in rt.SPLITS:
         for a in ("CMA", "VLN-BERT"):
             assert f"SR #{a}:mp3d > #{a}:habitat ({split})" in claims[0].detail
+
+
+def test_tables_1_and_2_carry_oracle_and_random_controls_of_their_own_action_spaces():
+    assert [r.row for r in rt.TABLE1_CONTROLS] == ["oracle:graph-select", "oracle:graph-teleport", "random:graph-select", "random:graph-teleport"]
+    spaces = {r.actions for r in rt.TABLE2_CONTROLS}
+    assert spaces == {"fixed:1", "fixed:2", "fixed:3", "fixed-select:0.25", "fixed-select:1", "fixed-select:2", "fixed-select:3"}
+    assert all(r.group == "control" and not r.trained for r in rt.TABLE1_CONTROLS + rt.TABLE2_CONTROLS)
+
+
+class _ControlRunner(_FakeRunner):
+    """Trained rows succeed 60%, random controls 5%, the oracle of graph-teleport 80% (below the 95% bar), others 100%."""
+
+    def regenerate(self, rows, splits, time_split="", time_episodes=0):
+        _FakeRunner.regenerated = [r.row for r in rows]
+        rng = np.random.default_rng(0)
+        rate = {"random": 0.05, "oracle": 1.0}
+        out = {}
+        for r in rows:
+            p = 0.8 if r.row == "oracle:graph-teleport" else rate.get(r.agent, 0.6)
+            out.update({(r.row, s): _stats(rng.random(200) < p) for s in splits})
+        return out, {}
+
+
+def test_table1_controls_judge_s_oracle_and_s_random_and_keep_the_paper_flags(monkeypatch):
+    monkeypatch.setattr(rt, "AgentRunner", _ControlRunner)
+    res = rt.table1("smoke", "unused", time_episodes=-1)
+    assert _FakeRunner.regenerated == [r.row for r in rt.TABLE1_ROWS + rt.TABLE1_CONTROLS]
+    controls = res.table[res.table["group"] == "control"]
+    assert list(controls["select"]) == [1, 0, 1, 0] and list(controls["teleport"]) == [0, 1, 0, 1]
+    verdicts = {c.id: c.verdict() for c in res.claims}
+    assert verdicts["S.random.t1:2"] == verdicts["S.random.t1:3"] == "held"
+    assert verdicts["S.oracle.graph-select"] == "held" and verdicts["S.oracle.graph-teleport"] == "not held"
+    assert not any(i.startswith("S.random.t1:1") or i.startswith("S.random.t1:4") for i in verdicts)  # Table 4's
+    assert list(rt.vs_paper(res.table, res.table[res.table["group"] == "paper"], ["row"], ["unseen_SR"])["row"]) == ["1", "2", "3", "4"]
+
+
+def test_table2_controls_without_their_trained_rows_judge_only_the_oracles(monkeypatch):
+    monkeypatch.setattr(rt, "AgentRunner", _ControlRunner)
+    ids = [r.row for r in rt.TABLE2_CONTROLS]
+    res = rt.table2("smoke", "unused", rows=ids, time_episodes=-1)
+    assert sorted(c.id for c in res.claims) == sorted(f"S.oracle.{r.actions}" for r in rt.TABLE2_CONTROLS if r.agent == "oracle")
+    assert list(res.table["dist_m"]) == [1.0, 2.0, 3.0, 0.25, 1.0, 2.0, 3.0] * 2
+
+
+def test_regenerate_times_paper_rows_only(tmp_path):
+    from vlnrepro.config import load_profile
+    from vlnrepro.experiments.agent_tables import AgentRunner
+
+    runner = AgentRunner(load_profile("smoke"), tmp_path, 0, False)
+    timed = []
+    runner.train = lambda r: None
+    runner.evaluate = lambda r, split: {}
+    runner.time_episodes = lambda r, split, n: timed.append(r.row) or {"0": 1.0}
+    _, times = runner.regenerate(rt.TABLE1_ROWS[:2] + rt.TABLE1_CONTROLS, rt.SPLITS, "val_unseen", 3)
+    assert timed == ["1", "2"] and set(times) == {"1", "2"}

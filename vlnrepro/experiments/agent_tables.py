@@ -245,7 +245,8 @@ class AgentRunner:
 
     def regenerate(self, rows: Sequence[Row], splits: Sequence[str], time_split: str = "", time_episodes: int = 0
                    ) -> tuple[dict[tuple[str, str], dict[str, Any]], dict[str, dict[str, float]]]:
-        """Train (once) and evaluate every row on the splits, and time exact inference when asked: (evals, times)."""
+        """Train (once) and evaluate every row on the splits, and time exact inference of the paper rows when asked
+        (controls are not timed): (evals, times)."""
         evals: dict[tuple[str, str], dict[str, Any]] = {}
         times: dict[str, dict[str, float]] = {}
         for r in rows:
@@ -253,7 +254,7 @@ class AgentRunner:
             self.train(r)
             for split in splits:
                 evals[(r.row, split)] = self.evaluate(r, split)
-            if time_split and time_episodes > 0:
+            if time_split and time_episodes > 0 and r.group == "paper":
                 times[r.row] = self.time_episodes(r, time_split, time_episodes)
             self.timings[f"row {r.row}"] = time.perf_counter() - t0
         return evals, times

@@ -3,6 +3,10 @@ the raw MP3D-like vs the constructed graph. Rows are `agent_tables.Row`s; runs s
 
 Time columns: seconds per episode of exact inference (render + encode + act, one episode at a time, one process) on
 the first `time_episodes` val-unseen episodes, the same episodes for every row (paired for the Time claims).
+
+Controls (not trained, not timed): the oracle and the random agent of every action space of Tables 1 and 2 that
+Table 4 does not already hold (`graph` and `lowlevel` are its controls), for the sanity claims S.oracle.<space>
+(oracle SR >= 95%) and S.random.t1:<row> / S.random.t2:<row> (the trained row beats the random agent of its space).
 """
 
 from __future__ import annotations
@@ -15,8 +19,8 @@ import numpy as np
 import pandas as pd
 
 from vlnrepro.config import load_profile
-from vlnrepro.experiments.agent_tables import (AgentRunner, Row, agent_table, auto_count, better, pick_rows, row_metrics, seconds_stats,
-                                                  within)
+from vlnrepro.experiments.agent_tables import (AgentRunner, Row, above, agent_table, auto_count, better, pick_rows, row_metrics,
+                                                  seconds_stats, within)
 from vlnrepro.experiments.claims import all_of
 from vlnrepro.experiments.results import Claim
 
@@ -35,6 +39,15 @@ TABLE2_ROWS = (Row("1", "cma", "lowlevel", label="CMA"), Row("2", "cma", "fixed:
                Row("5", "cma", "fixed-select:0.25", label="CMA"), Row("6", "cma", "fixed-select:1", label="CMA"),
                Row("7", "cma", "fixed-select:2", label="CMA"), Row("8", "cma", "fixed-select:3", label="CMA"))
 TABLE2_FLAGS = {"1": (0, 0.25), "2": (0, 1.0), "3": (0, 2.0), "4": (0, 3.0), "5": (1, 0.25), "6": (1, 1.0), "7": (1, 2.0), "8": (1, 3.0)}
+
+
+def controls(spaces: Sequence[str]) -> tuple[Row, ...]:
+    """The oracle and the random agent of each action space (no training), rows `oracle:<space>` / `random:<space>`."""
+    return tuple(Row(f"{agent}:{a}", agent, a, group="control", label=agent) for agent in ("oracle", "random") for a in spaces)
+
+
+TABLE1_CONTROLS = controls(("graph-select", "graph-teleport"))  # graph / lowlevel: Table 4's controls
+TABLE2_CONTROLS = controls(tuple(r.actions for r in TABLE2_ROWS if r.actions != "lowlevel"))
 
 TABLEA1_NOTEBOOK = "tableA1_agents_mp3d_vs_habitat_graphs"
 TABLEA1_ROWS = (Row("CMA:mp3d", "cma", "mp3d-graph", label="CMA"), Row("CMA:habitat", "cma", "graph", label="CMA"),
@@ -82,6 +95,25 @@ def _time_table(times: Mapping[str, Mapping[str, float]]) -> dict[str, dict[str,
     """{row: {"time_s_per_episode": mean, "time_episodes": n}}."""
     return {r: {"time_s_per_episode": float(np.mean(list(t.values()))) if t else float("nan"), "time_episodes": len(t)}
             for r, t in times.items()}
+
+
+def sanity_claims(evals: Mapping[str, Mapping[str, Any]], rows: Sequence[Row], prefix: str, seed: int = 0
+                  ) -> tuple[list[Claim], list[str]]:
+    """S.random.<prefix>:<row> for every trained row whose action space has a random control among `rows`, and
+    S.oracle.<space> for every oracle control, on val_unseen (evals: row id -> per-episode stats)."""
+    have = {k for k, v in evals.items() if v}
+    ids = {r.row for r in rows}
+    specs: list[tuple[str, str, Sequence[str], Callable[[], list[Claim]]]] = []
+    for r in rows:
+        rnd = f"random:{r.evaluated_actions}"
+        if r.group == "paper" and rnd in ids:
+            specs.append((f"S.random.{prefix}:{r.row}", f"row {r.row} ({r.evaluated_actions}) beats the random agent of its action space (SR)",
+                          [r.row, rnd], lambda w=r.row, lo=rnd: [better(evals, w, lo, "SR", seed)]))
+    for r in rows:
+        if r.agent == "oracle":
+            specs.append((f"S.oracle.{r.actions}", f"oracle SR >= 95% with {r.actions} actions", [r.row],
+                          lambda o=r.row: [above(evals[o], "SR", 95.0, seed)]))
+    return claims_of_rows(specs, have)
 
 
 def table1claims_of_rows(evals: Mapping[str, Mapping[str, Any]], times: Mapping[str, Mapping[str, float]], seed: int = 0) -> tuple[list[Claim], list[str]]:
@@ -139,32 +171,40 @@ def _run(profile: str, output_dir: str | Path, seed: int, rows: Sequence[Row], t
     return runner, evals, times
 
 
-def _flag_columns(table: pd.DataFrame, flags: Mapping[str, tuple[Any, Any]], names: tuple[str, str]) -> pd.DataFrame:
-    """The paper's row descriptors (e.g. select / teleport) as columns after `row`."""
+def _flag_columns(table: pd.DataFrame, flags: Mapping[str, tuple[Any, Any]], names: tuple[str, str], paper: Sequence[Row]
+                  ) -> pd.DataFrame:
+    """The paper's row descriptors (e.g. select / teleport) as columns after `row`; a control takes the descriptors
+    of the paper row of its action space."""
+    of_space = {r.actions: flags[r.row] for r in paper}
+    per_row = [flags[r] if r in flags else of_space[a] for r, a in zip(table["row"], table["eval_actions"])]
     for i, name in enumerate(names):
-        table.insert(1 + i, name, [flags[r][i] for r in table["row"]])
+        table.insert(1 + i, name, [f[i] for f in per_row])
     return table
 
 
 def table1(profile: str, output_dir: str | Path, seed: int = 0, time_episodes: int = 0, progress: bool = True,
            rows: Sequence[str] | None = None) -> AgentTableResult:
-    """Table 1: CMA with graph / graph-select / graph-teleport / low-level actions (time_episodes 0: auto, < 0: no timing;
-    rows: the row ids to regenerate, None = all; claims needing other rows are listed as not run)."""
-    chosen = pick_rows(TABLE1_ROWS, rows, "Table 1")
+    """Table 1: CMA with graph / graph-select / graph-teleport / low-level actions, + controls (time_episodes 0: auto,
+    < 0: no timing; rows: the row ids to regenerate, None = all; claims needing other rows are listed as not run)."""
+    chosen = pick_rows(TABLE1_ROWS + TABLE1_CONTROLS, rows, "Table 1")
     runner, evals, times = _run(profile, output_dir, seed, chosen, time_episodes, progress)
-    table = _flag_columns(agent_table(chosen, evals, SPLITS, COLUMNS, _time_table(times)), TABLE1_FLAGS, ("select", "teleport"))
-    claims, missing = table1claims_of_rows({r.row: evals[(r.row, "val_unseen")] for r in chosen}, times, seed)
-    return AgentTableResult(table, claims, missing, evals, times, dict(runner.timings))
+    table = _flag_columns(agent_table(chosen, evals, SPLITS, COLUMNS, _time_table(times)), TABLE1_FLAGS, ("select", "teleport"), TABLE1_ROWS)
+    unseen = {r.row: evals[(r.row, "val_unseen")] for r in chosen}
+    claims, missing = table1claims_of_rows(unseen, times, seed)
+    sc, sm = sanity_claims(unseen, chosen, "t1", seed)
+    return AgentTableResult(table, claims + sc, missing + sm, evals, times, dict(runner.timings))
 
 
 def table2(profile: str, output_dir: str | Path, seed: int = 0, time_episodes: int = 0, progress: bool = True,
            rows: Sequence[str] | None = None) -> AgentTableResult:
-    """Table 2: CMA with low-level / fixed:D / fixed-select:D actions (rows: as table1)."""
-    chosen = pick_rows(TABLE2_ROWS, rows, "Table 2")
+    """Table 2: CMA with low-level / fixed:D / fixed-select:D actions, + controls (rows: as table1)."""
+    chosen = pick_rows(TABLE2_ROWS + TABLE2_CONTROLS, rows, "Table 2")
     runner, evals, times = _run(profile, output_dir, seed, chosen, time_episodes, progress)
-    table = _flag_columns(agent_table(chosen, evals, SPLITS, COLUMNS, _time_table(times)), TABLE2_FLAGS, ("select", "dist_m"))
-    claims, missing = table2claims_of_rows({r.row: evals[(r.row, "val_unseen")] for r in chosen}, times, seed)
-    return AgentTableResult(table, claims, missing, evals, times, dict(runner.timings))
+    table = _flag_columns(agent_table(chosen, evals, SPLITS, COLUMNS, _time_table(times)), TABLE2_FLAGS, ("select", "dist_m"), TABLE2_ROWS)
+    unseen = {r.row: evals[(r.row, "val_unseen")] for r in chosen}
+    claims, missing = table2claims_of_rows(unseen, times, seed)
+    sc, sm = sanity_claims(unseen, chosen, "t2", seed)
+    return AgentTableResult(table, claims + sc, missing + sm, evals, times, dict(runner.timings))
 
 
 def tableA1(profile: str, output_dir: str | Path, seed: int = 0, progress: bool = True,
@@ -202,9 +242,10 @@ def vs_paper(table: pd.DataFrame, paper: pd.DataFrame, on: Sequence[str], metric
 
 def plot_fixed_distance(axes: Sequence[Any], table: pd.DataFrame) -> None:
     """SR, SPL and Time against D for the two groups (no selection / view selection) of Table 2."""
+    paper = table[table["group"] == "paper"] if "group" in table else table
     for ax, col, label in zip(axes, ("unseen_SR", "unseen_SPL", "time_s_per_episode"), ("SR (%)", "SPL (%)", "s / episode")):
         for sel, name in ((0, "no selection (fixed:D)"), (1, "view selection (fixed-select:D)")):
-            part = table[table["select"] == sel].sort_values("dist_m")
+            part = paper[paper["select"] == sel].sort_values("dist_m")
             ax.plot(part["dist_m"], part[col], "o-", label=name)
         ax.set_xlabel("forward distance D (m)")
         ax.set_ylabel(label)
