@@ -112,6 +112,18 @@ def test_table2_controls_without_their_trained_rows_judge_only_the_oracles(monke
     res = rt.table2("smoke", "unused", rows=ids, time_episodes=-1)
     assert sorted(c.id for c in res.claims) == sorted(f"S.oracle.{r.actions}" for r in rt.TABLE2_CONTROLS if r.agent == "oracle")
     assert list(res.table["dist_m"]) == [1.0, 2.0, 3.0, 0.25, 1.0, 2.0, 3.0] * 2
+    assert res.table["time_s_per_episode"].isna().all() and (res.table["time_episodes"] == 0).all()  # columns kept, untimed
+    metrics = ["unseen_SR", "time_s_per_episode"]
+    assert rt.vs_paper(res.table, res.table.iloc[:0][["row", "select"] + metrics], ["row", "select"], metrics).empty
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3)
+    rt.plot_fixed_distance(axes, res.table)  # controls are not plotted: no paper row, empty lines
+    assert all(len(line.get_xdata()) == 0 for ax in axes for line in ax.get_lines())
+    plt.close(fig)
 
 
 def test_regenerate_times_paper_rows_only(tmp_path):

@@ -91,10 +91,11 @@ def claims_of_rows(specs: Sequence[tuple[str, str, Sequence[str], Callable[[], l
     return claims, missing
 
 
-def _time_table(times: Mapping[str, Mapping[str, float]]) -> dict[str, dict[str, Any]]:
-    """{row: {"time_s_per_episode": mean, "time_episodes": n}}."""
-    return {r: {"time_s_per_episode": float(np.mean(list(t.values()))) if t else float("nan"), "time_episodes": len(t)}
-            for r, t in times.items()}
+def _time_table(times: Mapping[str, Mapping[str, float]], rows: Sequence[Row]) -> dict[str, dict[str, Any]]:
+    """{row: {"time_s_per_episode": mean, "time_episodes": n}} for every row (NaN / 0 when not timed, e.g. controls),
+    so the Time columns exist whichever rows were chosen."""
+    return {r.row: {"time_s_per_episode": float(np.mean(list(times[r.row].values()))) if times.get(r.row) else float("nan"),
+                    "time_episodes": len(times.get(r.row, {}))} for r in rows}
 
 
 def sanity_claims(evals: Mapping[str, Mapping[str, Any]], rows: Sequence[Row], prefix: str, seed: int = 0
@@ -188,7 +189,7 @@ def table1(profile: str, output_dir: str | Path, seed: int = 0, time_episodes: i
     < 0: no timing; rows: the row ids to regenerate, None = all; claims needing other rows are listed as not run)."""
     chosen = pick_rows(TABLE1_ROWS + TABLE1_CONTROLS, rows, "Table 1")
     runner, evals, times = _run(profile, output_dir, seed, chosen, time_episodes, progress)
-    table = _flag_columns(agent_table(chosen, evals, SPLITS, COLUMNS, _time_table(times)), TABLE1_FLAGS, ("select", "teleport"), TABLE1_ROWS)
+    table = _flag_columns(agent_table(chosen, evals, SPLITS, COLUMNS, _time_table(times, chosen)), TABLE1_FLAGS, ("select", "teleport"), TABLE1_ROWS)
     unseen = {r.row: evals[(r.row, "val_unseen")] for r in chosen}
     claims, missing = table1claims_of_rows(unseen, times, seed)
     sc, sm = sanity_claims(unseen, chosen, "t1", seed)
@@ -200,7 +201,7 @@ def table2(profile: str, output_dir: str | Path, seed: int = 0, time_episodes: i
     """Table 2: CMA with low-level / fixed:D / fixed-select:D actions, + controls (rows: as table1)."""
     chosen = pick_rows(TABLE2_ROWS + TABLE2_CONTROLS, rows, "Table 2")
     runner, evals, times = _run(profile, output_dir, seed, chosen, time_episodes, progress)
-    table = _flag_columns(agent_table(chosen, evals, SPLITS, COLUMNS, _time_table(times)), TABLE2_FLAGS, ("select", "dist_m"), TABLE2_ROWS)
+    table = _flag_columns(agent_table(chosen, evals, SPLITS, COLUMNS, _time_table(times, chosen)), TABLE2_FLAGS, ("select", "dist_m"), TABLE2_ROWS)
     unseen = {r.row: evals[(r.row, "val_unseen")] for r in chosen}
     claims, missing = table2claims_of_rows(unseen, times, seed)
     sc, sm = sanity_claims(unseen, chosen, "t2", seed)
