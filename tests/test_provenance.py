@@ -57,7 +57,8 @@ def test_provenance_is_outside_the_trainer_and_evaluation_code_versions() -> Non
     assert "vlnrepro.training.provenance" not in set(module_closure(*TRAINER_CODE)) | set(module_closure(*EVAL_CODE))
 
 
-def test_evaluations_record_their_machine_outside_the_key(tmp_path) -> None:
+def _oracle_runner(tmp_path):
+    """An AgentRunner over the tiny world (one val_unseen file) and the graph oracle's control row."""
     from tiny_world import TinyWorld
 
     from vlnrepro.config import load_profile
@@ -72,6 +73,11 @@ def test_evaluations_record_their_machine_outside_the_key(tmp_path) -> None:
 
     runner = AgentRunner(load_profile("smoke"), tmp_path, 0, False, world_factory=lambda *a: World())
     row = Row("oracle:graph", "oracle", "graph", group="control")
+    return runner, row
+
+
+def test_evaluations_record_their_machine_outside_the_key(tmp_path) -> None:
+    runner, row = _oracle_runner(tmp_path)
     first = runner.evaluate(row, "val_unseen")
     index = json.loads((runner.run_dir(row) / "evaluations.json").read_text())
     assert index["val_unseen"]["machine"] == pv.machine_label()
@@ -82,20 +88,7 @@ def test_evaluations_record_their_machine_outside_the_key(tmp_path) -> None:
 
 
 def test_timings_record_their_machine_and_are_reused_while_the_key_matches(tmp_path) -> None:
-    from tiny_world import TinyWorld
-
-    from vlnrepro.config import load_profile
-    from vlnrepro.experiments.agent_tables import AgentRunner, Row
-
-    episodes = tmp_path / "val_unseen.json.gz"
-    episodes.write_bytes(b"tiny")
-
-    class World(TinyWorld):
-        def episode_files(self):
-            return {"val_unseen": str(episodes)}
-
-    runner = AgentRunner(load_profile("smoke"), tmp_path, 0, False, world_factory=lambda *a: World())
-    row = Row("oracle:graph", "oracle", "graph", group="control")
+    runner, row = _oracle_runner(tmp_path)
     first = runner.time_episodes(row, "val_unseen", 2)
     assert len(first) == 2 and all(v > 0 for v in first.values())
     index = json.loads((runner.run_dir(row) / "evaluations.json").read_text())
