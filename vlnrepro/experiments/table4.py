@@ -19,6 +19,7 @@ from vlnrepro.config import load_profile
 from vlnrepro.experiments.agent_tables import (AgentRunner, Row, above, agent_table, auto_count, better, contrast, pick_rows,
                                                   row_metrics)
 from vlnrepro.experiments.claims import bootstrap_claim
+from vlnrepro.experiments.r2r_tables import controls
 from vlnrepro.experiments.results import Claim
 
 NOTEBOOK = "04_table4_graph_vs_predictor"
@@ -32,8 +33,7 @@ PAPER_ROWS: tuple[Row, ...] = tuple(
                                                   ("predictor-aug", ""), ("lowlevel", "")))
 )
 CONTROL_ROWS: tuple[Row, ...] = (
-    *(Row(f"oracle:{a}", "oracle", a, group="control", label="oracle") for a in ("graph", "predictor", "lowlevel")),
-    *(Row(f"random:{a}", "random", a, group="control", label="random") for a in ("graph", "predictor", "lowlevel")),
+    *controls(("graph", "predictor", "lowlevel")),
     Row("no-language:cma", "cma", "predictor-aug", variant="no-language", group="control", label="CMA"),
     Row("no-language:vlnbert", "vlnbert", "predictor-aug", variant="no-language", group="control", label="VLN-BERT"),
 )
