@@ -47,7 +47,11 @@ def test_table5_reuses_table4_runs():
 def test_table6_and_a2_rows():
     assert [r.run_id(0) for r in ct.TABLE6_ROWS] == ["rxr-cma-lowlevel-s0", "rxr-cma-predictor-aug-s0", "rxr-vlnbert-predictor-aug-s0"]
     assert set(ct.TABLE6_METHODS.values()) == set(paper_table("table6")["method"])
-    assert all(not r.trained and r.group == "control" and r.dataset == "rxr" for r in ct.TABLE6_CONTROLS)
+    assert all(r.group == "control" and r.dataset == "rxr" for r in ct.TABLE6_CONTROLS)
+    # the controls are untrained oracle / random agents, except the no-language variants of the predictor-aug rows
+    assert [r.run_id(0) for r in ct.TABLE6_CONTROLS if r.trained] == ["rxr-cma-predictor-aug-no-language-s0",
+                                                                      "rxr-vlnbert-predictor-aug-no-language-s0"]
+    assert all(r.variant == "no-language" and r.actions == "predictor-aug" for r in ct.TABLE6_LANGUAGE)
     a2 = {r.row: r for r in ct.TABLEA2_ROWS + ct.TABLEA2_CONTROLS}
     t6 = {r.row: r for r in ct.TABLE6_ROWS}
     # without sliding = Table 6's runs; with sliding = the same agent and action space, RxR with the sliding variant
@@ -93,15 +97,20 @@ def test_table6_sanity_claims_on_rxr_val_unseen():
     base, win, _ = _win_tie()
     unseen = {"vlnce": _stats(win), "cma": _stats(win), "vlnbert": _stats(base), "random:predictor": _stats(base),
               "random:lowlevel": _stats(np.zeros(300)), "oracle:predictor": _stats(np.ones(300)),
-              "oracle:lowlevel": _stats(np.r_[np.ones(200), np.zeros(100)])}
+              "oracle:lowlevel": _stats(np.r_[np.ones(200), np.zeros(100)]),
+              "no-language:cma": _stats(base), "no-language:vlnbert": _stats(win)}
     claims, missing = ct.table6_sanity_claims(unseen)
     got = {c.id: c.verdict() for c in claims}
     assert not missing
     assert got == {"S.random.rxr:vlnce": "held", "S.random.rxr:cma": "held", "S.random.rxr:vlnbert": "inconclusive",
-                   "S.oracle.rxr:predictor": "held", "S.oracle.rxr:lowlevel": "not held"}
+                   "S.oracle.rxr:predictor": "held", "S.oracle.rxr:lowlevel": "not held",
+                   # the CMA beats its blind variant; a VLN-BERT worse than its blind variant is "not held"
+                   "S.language.rxr:cma": "held", "S.language.rxr:vlnbert": "not held"}
     claims, missing = ct.table6_sanity_claims({"cma": _stats(win)})
     assert claims == [] and any(m.startswith("S.random.rxr:cma") and "random:predictor" in m for m in missing)
-    assert {r.row for r in ct.TABLE6_CONTROLS} == {"oracle:predictor", "oracle:lowlevel", "random:predictor", "random:lowlevel"}
+    assert any(m.startswith("S.language.rxr:cma") and "no-language:cma" in m for m in missing)
+    assert {r.row for r in ct.TABLE6_CONTROLS} == {"oracle:predictor", "oracle:lowlevel", "random:predictor", "random:lowlevel",
+                                                   "no-language:cma", "no-language:vlnbert"}
 
 
 def test_tableA2_claims():
@@ -148,7 +157,8 @@ def test_rxr_blockers_report_a_profile_without_rxr_episodes():
     prof = load_profile("smoke")
     empty = replace(prof, episodes=replace(prof.episodes, rxr_train=0))
     blocked = ct.rxr_blockers(empty, ct.TABLE6_ROWS + ct.TABLE6_CONTROLS, ct.TABLE6_SPLITS)
-    assert set(blocked) == {r.row for r in ct.TABLE6_ROWS}  # controls need no training
+    # oracle / random controls need no training; the no-language controls are trained
+    assert set(blocked) == {r.row for r in ct.TABLE6_ROWS + ct.TABLE6_LANGUAGE}
     assert all("train" in why and "smoke" in why for why in blocked.values())
     none = replace(prof, episodes=replace(prof.episodes, rxr_train=0, rxr_val_unseen=0))
     assert ct.rxr_splits(none) == ()
@@ -245,8 +255,8 @@ def test_table6_and_a2_pipelines_run_every_rxr_row(monkeypatch):
     assert list(res.table["test_episodes"][:3]) == [40, 40, 40]
     assert [c.id for c in res.claims][:2] == ["T6.sota", "S.oracle.rxr:predictor"] and res.claims[0].verdict() == "held"
     # the fake runner has no random rows and no low-level oracle: those sanity claims are listed as not run, nothing else
-    assert sorted(m.split(" ")[0] for m in res.not_run) == ["S.oracle.rxr:lowlevel", "S.random.rxr:cma", "S.random.rxr:vlnbert",
-                                                            "S.random.rxr:vlnce"]
+    assert sorted(m.split(" ")[0] for m in res.not_run) == ["S.language.rxr:cma", "S.language.rxr:vlnbert", "S.oracle.rxr:lowlevel",
+                                                            "S.random.rxr:cma", "S.random.rxr:vlnbert", "S.random.rxr:vlnce"]
     assert set(res.files) == {"vlnce", "cma", "vlnbert"} and res.files["cma"].endswith("inference_test_rxr.jsonl")
     _FakeRunner.calls = []
     a2 = ct.tableA2("smoke", "unused")

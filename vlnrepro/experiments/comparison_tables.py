@@ -51,9 +51,13 @@ TABLE6_METHODS = {"vlnce": "VLN-CE", "cma": "Ours (CMA)", "vlnbert": "Ours (VLN-
 # beyond the paper: the RxR oracle (upper bound) and the random agent (floor) of each evaluated action space (no
 # training), for the sanity claims S.oracle / S.random on RxR (EXPERIMENTS.md §6)
 TABLE6_SPACES = ("predictor", "lowlevel")
+# and the instruction-blind variant of each trained predictor-aug row (S.language on RxR: the trained agent beats it)
+TABLE6_LANGUAGE: tuple[Row, ...] = tuple(Row(f"no-language:{r.row}", r.agent, r.actions, variant="no-language", dataset="rxr",
+                                             group="control", label=r.label) for r in TABLE6_ROWS if r.actions == "predictor-aug")
 TABLE6_CONTROLS: tuple[Row, ...] = (
     *(Row(f"oracle:{a}", "oracle", a, dataset="rxr", group="control", label="oracle") for a in TABLE6_SPACES),
-    *(Row(f"random:{a}", "random", a, dataset="rxr", group="control", label="random") for a in TABLE6_SPACES))
+    *(Row(f"random:{a}", "random", a, dataset="rxr", group="control", label="random") for a in TABLE6_SPACES),
+    *TABLE6_LANGUAGE)
 INFERENCE_FILE = "inference_{split}_rxr.jsonl"  # VLN-CE's RxR leaderboard format, in the run folder
 R2R_INFERENCE_FILE = "inference_{split}_r2r.json"  # VLN-CE's R2R leaderboard format, in the run folder (Table 5)
 
@@ -105,9 +109,11 @@ def paper_only_rows(paper: pd.DataFrame, computed: Sequence[str], columns: Seque
 
 
 def with_methods(table: pd.DataFrame, methods: Mapping[str, str]) -> pd.DataFrame:
-    """Insert the paper's method name of each row after `row` (controls: their label)."""
+    """Insert the paper's method name of each row after `row` (controls: their label and variant)."""
     out = table.copy()
-    out.insert(1, "method", [methods.get(r, f"{a} (control)") for r, a in zip(out["row"], out["agent"])])
+    variants = out["variant"] if "variant" in out else [""] * len(out)
+    out.insert(1, "method", [methods.get(r, " ".join(filter(None, (a, v))) + " (control)")
+                             for r, a, v in zip(out["row"], out["agent"], variants)])
     return out
 
 
@@ -162,13 +168,17 @@ def table6_claims(test: Mapping[str, Mapping[str, Any]], seed: int = 0) -> tuple
 
 
 def table6_sanity_claims(unseen: Mapping[str, Mapping[str, Any]], seed: int = 0) -> tuple[list[Claim], list[str]]:
-    """S.random and S.oracle on RxR val_unseen (unseen: row id -> per-episode stats): every trained Table 6 row beats
-    the random agent of its evaluated action space in SR, and the RxR oracle reaches SR >= 95% in each space."""
+    """S.random, S.oracle and S.language on RxR val_unseen (unseen: row id -> per-episode stats): every trained Table 6
+    row beats the random agent of its evaluated action space in SR, the RxR oracle reaches SR >= 95% in each space, and
+    each trained predictor-aug row beats its no-language variant in SR."""
     specs = [(f"S.random.rxr:{r.row}", f"RxR row {r.row} beats the random agent of its action space (SR, val_unseen)",
               [r.row, RANDOM_OF_SPACE[r.evaluated_actions]],
               lambda w=r.row, lo=RANDOM_OF_SPACE[r.evaluated_actions]: [better(unseen, w, lo, "SR", seed)]) for r in TABLE6_ROWS]
     specs += [(f"S.oracle.rxr:{a}", f"RxR oracle SR >= 95% with {a} actions (val_unseen)", [f"oracle:{a}"],
                lambda a=a: [above(unseen[f"oracle:{a}"], "SR", 95.0, seed)]) for a in TABLE6_SPACES]
+    specs += [(f"S.language.rxr:{r.row}", f"the trained RxR {r.agent} beats its no-language variant (SR, predictor-aug, val_unseen)",
+               [r.row, f"no-language:{r.row}"], lambda w=r.row: [better(unseen, w, f"no-language:{w}", "SR", seed)])
+              for r in TABLE6_ROWS if r.actions == "predictor-aug"]
     return claims_of_rows(specs, {k for k, v in unseen.items() if v})
 
 
@@ -266,7 +276,8 @@ def table5(profile: str, output_dir: str | Path, seed: int = 0, progress: bool =
 def table6(profile: str, output_dir: str | Path, seed: int = 0, controls: bool = True, progress: bool = True,
            rows: Sequence[str] | None = None) -> ComparisonResult:
     """Table 6: low-level CMA (VLN-CE), CMA and VLN-BERT predictor-aug trained on the RxR benchmark, on RxR val_unseen and
-    test (+ the RxR oracle and random agents as controls); T6.sota on test, S.random / S.oracle on RxR val_unseen; the test trajectories of trained rows in the RxR leaderboard
+    test (+ the RxR oracle and random agents and the no-language CMA / VLN-BERT as controls); T6.sota on test, S.random /
+    S.oracle / S.language on RxR val_unseen; the test trajectories of trained paper rows in the RxR leaderboard
     format in their run folders. Rows the profile's RxR benchmark cannot feed are listed in not_run with the reason.
     rows: row ids to regenerate (None = all, controls included when `controls`)."""
     from vlnrepro.experiments.paper import paper_table
