@@ -52,8 +52,10 @@ TABLE6_METHODS = {"vlnce": "VLN-CE", "cma": "Ours (CMA)", "vlnbert": "Ours (VLN-
 # training), for the sanity claims S.oracle / S.random on RxR (EXPERIMENTS.md §6)
 TABLE6_SPACES = ("predictor", "lowlevel")
 # and the instruction-blind variant of each trained predictor-aug row (S.language on RxR: the trained agent beats it)
-TABLE6_LANGUAGE: tuple[Row, ...] = tuple(Row(f"no-language:{r.row}", r.agent, r.actions, variant="no-language", dataset="rxr",
-                                             group="control", label=r.label) for r in TABLE6_ROWS if r.actions == "predictor-aug")
+TABLE6_LANGUAGE_OF: dict[str, Row] = {r.row: Row(f"no-language:{r.row}", r.agent, r.actions, variant="no-language", dataset="rxr",
+                                                  group="control", label=r.label)
+                                      for r in TABLE6_ROWS if r.actions == "predictor-aug"}  # trained row id -> its blind variant
+TABLE6_LANGUAGE: tuple[Row, ...] = tuple(TABLE6_LANGUAGE_OF.values())
 TABLE6_CONTROLS: tuple[Row, ...] = (
     *(Row(f"oracle:{a}", "oracle", a, dataset="rxr", group="control", label="oracle") for a in TABLE6_SPACES),
     *(Row(f"random:{a}", "random", a, dataset="rxr", group="control", label="random") for a in TABLE6_SPACES),
@@ -111,9 +113,8 @@ def paper_only_rows(paper: pd.DataFrame, computed: Sequence[str], columns: Seque
 def with_methods(table: pd.DataFrame, methods: Mapping[str, str]) -> pd.DataFrame:
     """Insert the paper's method name of each row after `row` (controls: their label and variant)."""
     out = table.copy()
-    variants = out["variant"] if "variant" in out else [""] * len(out)
     out.insert(1, "method", [methods.get(r, " ".join(filter(None, (a, v))) + " (control)")
-                             for r, a, v in zip(out["row"], out["agent"], variants)])
+                             for r, a, v in zip(out["row"], out["agent"], out["variant"])])
     return out
 
 
@@ -176,9 +177,8 @@ def table6_sanity_claims(unseen: Mapping[str, Mapping[str, Any]], seed: int = 0)
               lambda w=r.row, lo=RANDOM_OF_SPACE[r.evaluated_actions]: [better(unseen, w, lo, "SR", seed)]) for r in TABLE6_ROWS]
     specs += [(f"S.oracle.rxr:{a}", f"RxR oracle SR >= 95% with {a} actions (val_unseen)", [f"oracle:{a}"],
                lambda a=a: [above(unseen[f"oracle:{a}"], "SR", 95.0, seed)]) for a in TABLE6_SPACES]
-    specs += [(f"S.language.rxr:{r.row}", f"the trained RxR {r.agent} beats its no-language variant (SR, predictor-aug, val_unseen)",
-               [r.row, f"no-language:{r.row}"], lambda w=r.row: [better(unseen, w, f"no-language:{w}", "SR", seed)])
-              for r in TABLE6_ROWS if r.actions == "predictor-aug"]
+    specs += [(f"S.language.rxr:{w}", f"the trained RxR {b.agent} beats its no-language variant (SR, predictor-aug, val_unseen)",
+               [w, b.row], lambda w=w, lo=b.row: [better(unseen, w, lo, "SR", seed)]) for w, b in TABLE6_LANGUAGE_OF.items()]
     return claims_of_rows(specs, {k for k, v in unseen.items() if v})
 
 
