@@ -57,7 +57,7 @@ def main() -> None:
     failures = {k for k, v in cached.items() if not v["success"]}
     successes = set(sorted(k for k, v in cached.items() if v["success"])[:len(failures)])
     world = runner.world("r2r")
-    space, _, agent, tokens, _ = runner._actor(ROW, runner.run_dir(ROW), world)
+    space, _, agent, tokens, _ = runner.actor(ROW, runner.run_dir(ROW), world)
     records = trace_target_reached()
     print(f"{args.split}: {len(failures)} failures of {len(cached)} episodes")
     for name, ids in (("failures", failures), ("successes", successes)):

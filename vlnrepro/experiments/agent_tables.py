@@ -159,7 +159,7 @@ class AgentRunner:
                "code": code_version(*EVAL_CODE), "profile_env": asdict(self.profile.env)}
         return result_files.spec_digest(doc)
 
-    def _actor(self, row: Row, out: Path, world: Any) -> tuple[Any, Any, str, str, Any]:
+    def actor(self, row: Row, out: Path, world: Any) -> tuple[Any, Any, str, str, Any]:
         """What runs a row's episodes in a World: (action space capped as in training, trained policy or None, agent
         name for the engine, instruction tokens, predictor or None)."""
         from vlnrepro.agents.action_spaces import action_space, capped
@@ -194,7 +194,7 @@ class AgentRunner:
                 and (extra.exists() or not extras):
             return read_stats_with_extras(out, name)
         world = self.world(row.dataset, obs, row.sliding)
-        space, policy, agent, tokens, predictor = self._actor(row, out, world)
+        space, policy, agent, tokens, predictor = self.actor(row, out, world)
         tasks = world.tasks(split, tokens, limit)
         t0 = time.perf_counter()
         per_episode, _, predictions = evaluate_tasks(tasks, space, world, policy, predictor, self.profile.training.batch_size,
@@ -230,7 +230,7 @@ class AgentRunner:
         if index.get(name, {}).get("key") == key:
             return {str(k): float(v) for k, v in index[name]["seconds_per_episode"].items()}
         world = self.world(row.dataset, "exact", row.sliding)
-        space, policy, agent, tokens, predictor = self._actor(row, out, world)
+        space, policy, agent, tokens, predictor = self.actor(row, out, world)
         seconds = {}
         for task in world.tasks(split, tokens, n):
             t0 = time.perf_counter()
