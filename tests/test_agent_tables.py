@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from vlnrepro.experiments.agent_tables import Row, agent_table, better, contrast, paired, row_metrics, within
-from vlnrepro.experiments.table4 import ALL_ROWS, PAPER_ROWS, select_rows, table4_claims
+from vlnrepro.experiments.table4 import ALL_ROWS, PAPER_ROWS, exact_rows, select_rows, table4_claims
 
 
 def _stats(success, spl=None, ne=None):
@@ -33,6 +33,12 @@ def test_table4_rows_match_the_paper():
     assert select_rows(["4", "oracle:graph"]) == tuple(r for r in ALL_ROWS if r.row in ("4", "oracle:graph"))
     with pytest.raises(ValueError, match="known rows"):
         select_rows(["11"])
+
+
+def test_exact_vs_lattice_covers_each_kind_of_evaluation_once():
+    assert [r.row for r in exact_rows(ALL_ROWS)] == ["1", "2", "5"]  # graph nodes, predicted waypoints, low-level steps
+    assert [r.row for r in exact_rows(select_rows(["4", "9", "10", "oracle:lowlevel", "no-language:cma"]))] == ["4", "10"]
+    assert exact_rows(select_rows(["oracle:graph", "random:lowlevel"])) == []  # controls are never compared
 
 
 def test_paired_bootstrap_win_loss_tie():

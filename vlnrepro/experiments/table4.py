@@ -107,6 +107,16 @@ def table4_claims(evals: Mapping[str, Mapping[str, Any]], seed: int = 0) -> tupl
     return claims_of_rows(specs, have)
 
 
+def exact_rows(rows: Sequence[Row]) -> list[Row]:
+    """The rows of the exact-vs-lattice table: the first trained paper row of each kind of evaluation (graph nodes,
+    predicted waypoints, low-level steps: the random control's space), in table order."""
+    kinds: dict[str, Row] = {}
+    for r in rows:
+        if r.trained and r.group == "paper":
+            kinds.setdefault(RANDOM_OF_SPACE[r.evaluated_actions], r)
+    return list(kinds.values())
+
+
 def exact_vs_lattice(runner: AgentRunner, rows: Sequence[Row], split: str, episodes: int) -> pd.DataFrame:
     """The same trained agents evaluated with exact and with lattice observations on the split's first episodes."""
     records = []
@@ -126,7 +136,7 @@ def exact_vs_lattice(runner: AgentRunner, rows: Sequence[Row], split: str, episo
 
 def table4(profile: str, output_dir: str | Path, seed: int = 0, rows: Sequence[str] | None = None,
            exact_episodes: int = 0, progress: bool = True) -> Table4Result:
-    """Train (once) and evaluate the chosen rows on val_seen + val_unseen; claims; exact-vs-lattice on trained rows
+    """Train (once) and evaluate the chosen rows on val_seen + val_unseen; claims; exact-vs-lattice on exact_rows
     (exact_episodes val-unseen episodes; 0: one in 12 of the profile's, at least 2 — smoke 2, full 50; < 0: none)."""
     prof = load_profile(profile)
     exact_episodes = auto_count(prof, exact_episodes, 12, 2) if exact_episodes >= 0 else 0
@@ -135,7 +145,7 @@ def table4(profile: str, output_dir: str | Path, seed: int = 0, rows: Sequence[s
     evals, _ = runner.regenerate(chosen, SPLITS)
     table = agent_table(chosen, evals, SPLITS, COLUMNS)
     claims, missing = table4_claims({r.row: evals.get((r.row, "val_unseen"), {}) for r in chosen}, seed)
-    trained = [r for r in chosen if r.trained and r.group == "paper"][:2]
+    trained = exact_rows(chosen)
     evl = exact_vs_lattice(runner, trained, "val_unseen", exact_episodes) if trained and exact_episodes > 0 else pd.DataFrame()
     return Table4Result(table, claims, missing, evals, evl, dict(runner.timings), chosen)
 
