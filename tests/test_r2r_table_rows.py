@@ -124,6 +124,14 @@ def test_table2_controls_without_their_trained_rows_judge_only_the_oracles(monke
     rt.plot_fixed_distance(axes, res.table)  # controls are not plotted: no paper row, empty lines
     assert all(len(line.get_xdata()) == 0 for ax in axes for line in ax.get_lines())
     plt.close(fig)
+    from vlnrepro.experiments import paper_table
+
+    fig, axes = plt.subplots(1, 3)
+    rt.plot_fixed_distance(axes, res.table, paper_table("table2"))  # the paper's 4 + 4 rows as dashed lines
+    paper_lines = [line for line in axes[0].get_lines() if line.get_label().startswith("paper")]
+    assert [len(line.get_xdata()) for line in paper_lines] == [4, 4]
+    assert list(paper_lines[1].get_ydata()) == [32.02, 34.81, 33.05, 31.0]  # fixed-select:0.25 / 1 / 2 / 3, unseen SR
+    plt.close(fig)
 
 
 def test_regenerate_times_paper_rows_only(tmp_path):

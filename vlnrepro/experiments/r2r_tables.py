@@ -241,13 +241,17 @@ def vs_paper(table: pd.DataFrame, paper: pd.DataFrame, on: Sequence[str], metric
     return merged[list(on) + [c for m in metrics for c in (m, f"{m}_paper")]]
 
 
-def plot_fixed_distance(axes: Sequence[Any], table: pd.DataFrame) -> None:
-    """SR, SPL and Time against D for the two groups (no selection / view selection) of Table 2."""
-    paper = table[table["group"] == "paper"] if "group" in table else table
+def plot_fixed_distance(axes: Sequence[Any], table: pd.DataFrame, paper_numbers: pd.DataFrame | None = None) -> None:
+    """SR, SPL and Time against D for the two groups (no selection / view selection) of Table 2; with paper_numbers
+    (the paper's Table 2: select, dist_m, unseen_SR, unseen_SPL, time_s_per_episode) its values as dashed lines."""
+    ours = table[table["group"] == "paper"] if "group" in table else table
     for ax, col, label in zip(axes, ("unseen_SR", "unseen_SPL", "time_s_per_episode"), ("SR (%)", "SPL (%)", "s / episode")):
-        for sel, name in ((0, "no selection (fixed:D)"), (1, "view selection (fixed-select:D)")):
-            part = paper[paper["select"] == sel].sort_values("dist_m")
-            ax.plot(part["dist_m"], part[col], "o-", label=name)
+        for sel, name, color in ((0, "no selection (fixed:D)", "C0"), (1, "view selection (fixed-select:D)", "C1")):
+            part = ours[ours["select"] == sel].sort_values("dist_m")
+            ax.plot(part["dist_m"], part[col], "o-", color=color, label=f"ours: {name}")
+            if paper_numbers is not None:
+                theirs = paper_numbers[paper_numbers["select"] == sel].sort_values("dist_m")
+                ax.plot(theirs["dist_m"], theirs[col], "x--", color=color, alpha=0.6, label=f"paper: {name}")
         ax.set_xlabel("forward distance D (m)")
         ax.set_ylabel(label)
     axes[0].legend(fontsize=7)
