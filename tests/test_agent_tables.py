@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from vlnrepro.experiments.agent_tables import Row, agent_table, better, contrast, paired, row_metrics, within
+from vlnrepro.experiments.agent_tables import (ORACLE_SR, Row, agent_table, beats_spec, better, claims_of_rows, contrast,
+                                              oracle_spec, paired, row_metrics, within)
 from vlnrepro.experiments.table4 import ALL_ROWS, PAPER_ROWS, exact_rows, select_rows, table4_claims
 
 
@@ -121,3 +122,16 @@ def test_predictor_weights_digest_follows_the_weights_not_the_object():
         b.bias[0] += 1e-6
     assert predictor_weights_digest(SimpleNamespace(model=a)) != predictor_weights_digest(wrapped)
     assert predictor_weights_digest(object()) == ""  # a stand-in without a network
+
+
+def test_claim_specs_built_in_a_loop_keep_their_own_rows_and_list_missing_ones():
+    rng = np.random.default_rng(3)
+    evals = {"a": _stats(rng.random(200) < 0.6), "b": _stats(rng.random(200) < 0.6), "low": _stats(np.zeros(200)),
+             "oracle": _stats(np.r_[np.ones(180), np.zeros(20)])}  # 90% < ORACLE_SR
+    specs = [beats_spec(f"S.random.{w}", "beats random", evals, w, "low") for w in ("a", "b", "missing")]
+    specs.append(oracle_spec("S.oracle.x", "oracle", evals, "oracle"))
+    claims, missing = claims_of_rows(specs, {k for k, v in evals.items() if v})
+    assert [c.id for c in claims] == ["S.random.a", "S.random.b", "S.oracle.x"]
+    assert [c.detail.split(":")[0] for c in claims[:2]] == ["SR #a > #low", "SR #b > #low"]  # no late binding to the last row
+    assert claims[2].verdict() == "not held" and f"SR > {ORACLE_SR:g}" in claims[2].detail
+    assert missing == ["S.random.missing (needs rows missing)"]

@@ -21,7 +21,7 @@ import pandas as pd
 
 from vlnrepro.code_version import code_version
 from vlnrepro.config import Profile
-from vlnrepro.experiments.claims import bootstrap_claim
+from vlnrepro.experiments.claims import all_of, bootstrap_claim
 from vlnrepro.experiments.results import Claim
 from vlnrepro.io_utils import atomic_write_json, read_json
 from vlnrepro.stats import HELD, INCONCLUSIVE, NOT_HELD, Interval, bootstrap, mean
@@ -383,3 +383,29 @@ def above(stats: Mapping[str, Mapping[str, Any]], metric: str, threshold: float,
     vals = np.array([float(s[key]) * scale for s in stats.values() if s.get(key) is not None], float)
     iv = bootstrap(mean(vals - threshold), len(vals), seed=seed)
     return bootstrap_claim(f"{metric} > {threshold:g}", iv, f"{iv.estimate + threshold:.1f} over {iv.n_units} episodes")
+
+
+ORACLE_SR = 95.0  # S.oracle: an oracle agent reaches SR >= 95% in its action space (EXPERIMENTS.md §2: ~2% end outside 3 m)
+ClaimSpec = tuple[str, str, Sequence[str], Callable[[], list[Claim]]]  # (id, text, rows it needs, its sub-claims)
+
+
+def claims_of_rows(specs: Sequence[ClaimSpec], have: set[str]) -> tuple[list[Claim], list[str]]:
+    """all_of claims of the specs whose rows all have results; the others listed as not run."""
+    claims, missing = [], []
+    for cid, text, needed, parts in specs:
+        if not set(needed) <= have:
+            missing.append(f"{cid} (needs rows {', '.join(n for n in needed if n not in have)})")
+            continue
+        claims.append(all_of(f"{cid}: {text}", parts(), id=cid))
+    return claims, missing
+
+
+def beats_spec(cid: str, text: str, evals: Mapping[str, Mapping[str, Mapping[str, Any]]], winner: str, loser: str,
+               seed: int = 0, metric: str = "SR") -> ClaimSpec:
+    """The spec of 'row winner > row loser in metric' (the sanity claims S.random / S.language)."""
+    return (cid, text, [winner, loser], lambda: [better(evals, winner, loser, metric, seed)])
+
+
+def oracle_spec(cid: str, text: str, evals: Mapping[str, Mapping[str, Mapping[str, Any]]], oracle: str, seed: int = 0) -> ClaimSpec:
+    """The spec of S.oracle: the oracle row reaches SR >= ORACLE_SR."""
+    return (cid, text, [oracle], lambda: [above(evals[oracle], "SR", ORACLE_SR, seed)])

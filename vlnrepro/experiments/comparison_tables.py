@@ -22,9 +22,9 @@ import numpy as np
 import pandas as pd
 
 from vlnrepro.config import Profile, load_profile
-from vlnrepro.experiments.agent_tables import AgentRunner, Row, above, agent_table, better, contrast, pick_rows, row_metrics
+from vlnrepro.experiments.agent_tables import (AgentRunner, Row, agent_table, beats_spec, better, claims_of_rows, contrast, oracle_spec,
+                                                  pick_rows, row_metrics)
 from vlnrepro.experiments.claims import bootstrap_claim
-from vlnrepro.experiments.r2r_tables import claims_of_rows
 from vlnrepro.experiments.results import Claim
 from vlnrepro.experiments.table4 import PAPER_ROWS as TABLE4_ROWS
 from vlnrepro.experiments.table4 import RANDOM_OF_SPACE
@@ -172,13 +172,12 @@ def table6_sanity_claims(unseen: Mapping[str, Mapping[str, Any]], seed: int = 0)
     """S.random, S.oracle and S.language on RxR val_unseen (unseen: row id -> per-episode stats): every trained Table 6
     row beats the random agent of its evaluated action space in SR, the RxR oracle reaches SR >= 95% in each space, and
     each trained predictor-aug row beats its no-language variant in SR."""
-    specs = [(f"S.random.rxr:{r.row}", f"RxR row {r.row} beats the random agent of its action space (SR, val_unseen)",
-              [r.row, RANDOM_OF_SPACE[r.evaluated_actions]],
-              lambda w=r.row, lo=RANDOM_OF_SPACE[r.evaluated_actions]: [better(unseen, w, lo, "SR", seed)]) for r in TABLE6_ROWS]
-    specs += [(f"S.oracle.rxr:{a}", f"RxR oracle SR >= 95% with {a} actions (val_unseen)", [f"oracle:{a}"],
-               lambda a=a: [above(unseen[f"oracle:{a}"], "SR", 95.0, seed)]) for a in TABLE6_SPACES]
-    specs += [(f"S.language.rxr:{w}", f"the trained RxR {b.agent} beats its no-language variant (SR, predictor-aug, val_unseen)",
-               [w, b.row], lambda w=w, lo=b.row: [better(unseen, w, lo, "SR", seed)]) for w, b in TABLE6_LANGUAGE_OF.items()]
+    specs = [beats_spec(f"S.random.rxr:{r.row}", f"RxR row {r.row} beats the random agent of its action space (SR, val_unseen)",
+                        unseen, r.row, RANDOM_OF_SPACE[r.evaluated_actions], seed) for r in TABLE6_ROWS]
+    specs += [oracle_spec(f"S.oracle.rxr:{a}", f"RxR oracle SR >= 95% with {a} actions (val_unseen)", unseen, f"oracle:{a}", seed)
+              for a in TABLE6_SPACES]
+    specs += [beats_spec(f"S.language.rxr:{w}", f"the trained RxR {b.agent} beats its no-language variant (SR, predictor-aug, val_unseen)",
+                         unseen, w, b.row, seed) for w, b in TABLE6_LANGUAGE_OF.items()]
     return claims_of_rows(specs, {k for k, v in unseen.items() if v})
 
 

@@ -19,9 +19,8 @@ import numpy as np
 import pandas as pd
 
 from vlnrepro.config import load_profile
-from vlnrepro.experiments.agent_tables import (AgentRunner, Row, above, agent_table, auto_count, better, pick_rows, row_metrics,
-                                                  seconds_stats, within)
-from vlnrepro.experiments.claims import all_of
+from vlnrepro.experiments.agent_tables import (AgentRunner, ClaimSpec, Row, agent_table, auto_count, beats_spec, better,
+                                                  claims_of_rows, oracle_spec, pick_rows, row_metrics, seconds_stats, within)
 from vlnrepro.experiments.results import Claim
 
 SPLITS = ("val_seen", "val_unseen")
@@ -80,17 +79,6 @@ class AgentTableResult:
         return out
 
 
-def claims_of_rows(specs: Sequence[tuple[str, str, Sequence[str], Callable[[], list[Claim]]]], have: set[str]) -> tuple[list[Claim], list[str]]:
-    """all_of claims of the specs whose rows all have results; the others listed as not run."""
-    claims, missing = [], []
-    for cid, text, needed, parts in specs:
-        if not set(needed) <= have:
-            missing.append(f"{cid} (needs rows {', '.join(n for n in needed if n not in have)})")
-            continue
-        claims.append(all_of(f"{cid}: {text}", parts(), id=cid))
-    return claims, missing
-
-
 def _time_table(times: Mapping[str, Mapping[str, float]], rows: Sequence[Row]) -> dict[str, dict[str, Any]]:
     """{row: {"time_s_per_episode": mean, "time_episodes": n}} for every row (NaN / 0 when not timed, e.g. controls),
     so the Time columns exist whichever rows were chosen."""
@@ -102,48 +90,46 @@ def sanity_claims(evals: Mapping[str, Mapping[str, Any]], rows: Sequence[Row], p
                   ) -> tuple[list[Claim], list[str]]:
     """S.random.<prefix>:<row> for every trained row whose action space has a random control among `rows`, and
     S.oracle.<space> for every oracle control, on val_unseen (evals: row id -> per-episode stats)."""
-    have = {k for k, v in evals.items() if v}
     ids = {r.row for r in rows}
-    specs: list[tuple[str, str, Sequence[str], Callable[[], list[Claim]]]] = []
-    for r in rows:
-        rnd = f"random:{r.evaluated_actions}"
-        if r.group == "paper" and rnd in ids:
-            specs.append((f"S.random.{prefix}:{r.row}", f"row {r.row} ({r.evaluated_actions}) beats the random agent of its action space (SR)",
-                          [r.row, rnd], lambda w=r.row, lo=rnd: [better(evals, w, lo, "SR", seed)]))
-    for r in rows:
-        if r.agent == "oracle":
-            specs.append((f"S.oracle.{r.actions}", f"oracle SR >= 95% with {r.actions} actions", [r.row],
-                          lambda o=r.row: [above(evals[o], "SR", 95.0, seed)]))
-    return claims_of_rows(specs, have)
+    specs = [beats_spec(f"S.random.{prefix}:{r.row}", f"row {r.row} ({r.evaluated_actions}) beats the random agent of its action space (SR)",
+                        evals, r.row, f"random:{r.evaluated_actions}", seed)
+             for r in rows if r.group == "paper" and f"random:{r.evaluated_actions}" in ids]
+    specs += [oracle_spec(f"S.oracle.{r.actions}", f"oracle SR >= 95% with {r.actions} actions", evals, r.row, seed)
+              for r in rows if r.agent == "oracle"]
+    return claims_of_rows(specs, {k for k, v in evals.items() if v})
+
+
+def _metric_and_time_claims(specs: Sequence[ClaimSpec], evals: Mapping[str, Mapping[str, Any]], time_specs: Sequence[ClaimSpec],
+                            times: Mapping[str, Mapping[str, Any]]) -> tuple[list[Claim], list[str]]:
+    """The claims of specs (rows with evaluations) and of time_specs (rows with timings), and those not run."""
+    claims, missing = claims_of_rows(specs, {k for k, v in evals.items() if v})
+    tc, tm = claims_of_rows(time_specs, {k for k, v in times.items() if v})
+    return claims + tc, missing + tm
 
 
 def table1claims_of_rows(evals: Mapping[str, Mapping[str, Any]], times: Mapping[str, Mapping[str, float]], seed: int = 0) -> tuple[list[Claim], list[str]]:
     """T1.select, T1.close, T1.time on val_unseen (times: per-episode exact seconds)."""
     t = {r: seconds_stats(v) for r, v in times.items()}
-    specs = [
+    specs: list[ClaimSpec] = [
         ("T1.select", "view selection helps (SR and SPL #1 > #3, #2 > #4)", ["1", "2", "3", "4"],
          lambda: [better(evals, w, lo, m, seed) for w, lo in (("1", "3"), ("2", "4")) for m in ("SR", "SPL")]),
         ("T1.close", "knowing navigable directions gets close to the graph (|SR #2 - SR #1| within 5 points)", ["1", "2"],
          lambda: [within("5 - |SR #2 - SR #1|", evals, "1", "2", "SR", 5.0, seed)]),
     ]
-    claims, missing = claims_of_rows(specs, {k for k, v in evals.items() if v})
-    tc, tm = claims_of_rows([("T1.time", "teleportation is faster (Time #1 < #2, #3 < #4)", ["1", "2", "3", "4"],
-                       lambda: [better(t, lo, w, "Time", seed) for w, lo in (("1", "2"), ("3", "4"))])], {k for k, v in t.items() if v})
-    return claims + tc, missing + tm
+    return _metric_and_time_claims(specs, evals, [("T1.time", "teleportation is faster (Time #1 < #2, #3 < #4)", ["1", "2", "3", "4"],
+                                                    lambda: [better(t, lo, w, "Time", seed) for w, lo in (("1", "2"), ("3", "4"))])], t)
 
 
 def table2claims_of_rows(evals: Mapping[str, Mapping[str, Any]], times: Mapping[str, Mapping[str, float]], seed: int = 0) -> tuple[list[Claim], list[str]]:
     """T2.select and T2.time on val_unseen."""
     t = {r: seconds_stats(v) for r, v in times.items()}
     pairs = (("5", "1"), ("6", "2"), ("7", "3"), ("8", "4"))
-    specs = [("T2.select", "view selection beats no selection at every distance (SR and SPL #5 > #1, #6 > #2, #7 > #3, #8 > #4)",
+    specs: list[ClaimSpec] = [("T2.select", "view selection beats no selection at every distance (SR and SPL #5 > #1, #6 > #2, #7 > #3, #8 > #4)",
               [r for p in pairs for r in p], lambda: [better(evals, w, lo, m, seed) for w, lo in pairs for m in ("SR", "SPL")])]
-    claims, missing = claims_of_rows(specs, {k for k, v in evals.items() if v})
     chain = (("1", "2"), ("2", "3"), ("3", "4"), ("5", "6"), ("6", "7"), ("7", "8"))
-    tc, tm = claims_of_rows([("T2.time", "longer forward steps are faster (Time decreases with D in both groups)",
-                       [str(i) for i in range(1, 9)], lambda: [better(t, slow, fast, "Time", seed) for slow, fast in chain])],
-                     {k for k, v in t.items() if v})
-    return claims + tc, missing + tm
+    return _metric_and_time_claims(specs, evals, [("T2.time", "longer forward steps are faster (Time decreases with D in both groups)",
+                                                    [str(i) for i in range(1, 9)],
+                                                    lambda: [better(t, slow, fast, "Time", seed) for slow, fast in chain])], t)
 
 
 def tableA1claims_of_rows(evals: Mapping[tuple[str, str], Mapping[str, Any]], seed: int = 0) -> tuple[list[Claim], list[str]]:
@@ -183,29 +169,47 @@ def _flag_columns(table: pd.DataFrame, flags: Mapping[str, tuple[Any, Any]], nam
     return table
 
 
+@dataclass(frozen=True)
+class FlaggedTable:
+    """What tells Tables 1 and 2 apart: their rows and controls, the paper's row descriptors (two flag columns), their
+    claims and the prefix of their S.random claims."""
+
+    name: str
+    rows: tuple[Row, ...]
+    controls: tuple[Row, ...]
+    flags: Mapping[str, tuple[Any, Any]]
+    flag_names: tuple[str, str]
+    claims: Callable[[Mapping[str, Mapping[str, Any]], Mapping[str, Mapping[str, float]], int], tuple[list[Claim], list[str]]]
+    prefix: str
+
+
+TABLE1 = FlaggedTable("Table 1", TABLE1_ROWS, TABLE1_CONTROLS, TABLE1_FLAGS, ("select", "teleport"), table1claims_of_rows, "t1")
+TABLE2 = FlaggedTable("Table 2", TABLE2_ROWS, TABLE2_CONTROLS, TABLE2_FLAGS, ("select", "dist_m"), table2claims_of_rows, "t2")
+
+
+def flagged_table(spec: FlaggedTable, profile: str, output_dir: str | Path, seed: int = 0, time_episodes: int = 0,
+                  progress: bool = True, rows: Sequence[str] | None = None) -> AgentTableResult:
+    """Train, evaluate and time the chosen rows of Table 1 or 2, and judge its claims (time_episodes 0: auto, < 0: no
+    timing; rows: the row ids to regenerate, None = all; claims needing other rows are listed as not run)."""
+    chosen = pick_rows(spec.rows + spec.controls, rows, spec.name)
+    runner, evals, times = _run(profile, output_dir, seed, chosen, time_episodes, progress)
+    table = _flag_columns(agent_table(chosen, evals, SPLITS, COLUMNS, _time_table(times, chosen)), spec.flags, spec.flag_names, spec.rows)
+    unseen = {r.row: evals[(r.row, "val_unseen")] for r in chosen}
+    claims, missing = spec.claims(unseen, times, seed)
+    sc, sm = sanity_claims(unseen, chosen, spec.prefix, seed)
+    return AgentTableResult(table, claims + sc, missing + sm, evals, times, dict(runner.timings))
+
+
 def table1(profile: str, output_dir: str | Path, seed: int = 0, time_episodes: int = 0, progress: bool = True,
            rows: Sequence[str] | None = None) -> AgentTableResult:
-    """Table 1: CMA with graph / graph-select / graph-teleport / low-level actions, + controls (time_episodes 0: auto,
-    < 0: no timing; rows: the row ids to regenerate, None = all; claims needing other rows are listed as not run)."""
-    chosen = pick_rows(TABLE1_ROWS + TABLE1_CONTROLS, rows, "Table 1")
-    runner, evals, times = _run(profile, output_dir, seed, chosen, time_episodes, progress)
-    table = _flag_columns(agent_table(chosen, evals, SPLITS, COLUMNS, _time_table(times, chosen)), TABLE1_FLAGS, ("select", "teleport"), TABLE1_ROWS)
-    unseen = {r.row: evals[(r.row, "val_unseen")] for r in chosen}
-    claims, missing = table1claims_of_rows(unseen, times, seed)
-    sc, sm = sanity_claims(unseen, chosen, "t1", seed)
-    return AgentTableResult(table, claims + sc, missing + sm, evals, times, dict(runner.timings))
+    """Table 1: CMA with graph / graph-select / graph-teleport / low-level actions, + controls (as flagged_table)."""
+    return flagged_table(TABLE1, profile, output_dir, seed, time_episodes, progress, rows)
 
 
 def table2(profile: str, output_dir: str | Path, seed: int = 0, time_episodes: int = 0, progress: bool = True,
            rows: Sequence[str] | None = None) -> AgentTableResult:
-    """Table 2: CMA with low-level / fixed:D / fixed-select:D actions, + controls (rows: as table1)."""
-    chosen = pick_rows(TABLE2_ROWS + TABLE2_CONTROLS, rows, "Table 2")
-    runner, evals, times = _run(profile, output_dir, seed, chosen, time_episodes, progress)
-    table = _flag_columns(agent_table(chosen, evals, SPLITS, COLUMNS, _time_table(times, chosen)), TABLE2_FLAGS, ("select", "dist_m"), TABLE2_ROWS)
-    unseen = {r.row: evals[(r.row, "val_unseen")] for r in chosen}
-    claims, missing = table2claims_of_rows(unseen, times, seed)
-    sc, sm = sanity_claims(unseen, chosen, "t2", seed)
-    return AgentTableResult(table, claims + sc, missing + sm, evals, times, dict(runner.timings))
+    """Table 2: CMA with low-level / fixed:D / fixed-select:D actions, + controls (as flagged_table)."""
+    return flagged_table(TABLE2, profile, output_dir, seed, time_episodes, progress, rows)
 
 
 def tableA1(profile: str, output_dir: str | Path, seed: int = 0, progress: bool = True,

@@ -16,8 +16,8 @@ from typing import Any, Mapping, Sequence
 import pandas as pd
 
 from vlnrepro.config import load_profile
-from vlnrepro.experiments.agent_tables import (AgentRunner, Row, above, agent_table, auto_count, better, contrast, pick_rows,
-                                                  row_metrics)
+from vlnrepro.experiments.agent_tables import (AgentRunner, ClaimSpec, Row, agent_table, auto_count, beats_spec, better,
+                                                  claims_of_rows, contrast, oracle_spec, pick_rows, row_metrics)
 from vlnrepro.experiments.claims import bootstrap_claim
 from vlnrepro.experiments.r2r_tables import controls
 from vlnrepro.experiments.results import Claim
@@ -75,7 +75,7 @@ def select_rows(ids: Sequence[str] | None) -> tuple[Row, ...]:
 def table4_claims(evals: Mapping[str, Mapping[str, Any]], seed: int = 0) -> tuple[list[Claim], list[str]]:
     """T4.* and S.* claims on val_unseen (evals: row id -> per-episode stats); claims with a missing row are listed."""
     have = {k for k, v in evals.items() if v}
-    specs: list[tuple[str, str, list[str], Any]] = [
+    specs: list[ClaimSpec] = [
         ("T4.graph", "graph beats low-level for both agents (SPL #1 > #5, #6 > #10)", ["1", "5", "6", "10"],
          lambda: [better(evals, "1", "5", "SPL", seed), better(evals, "6", "10", "SPL", seed)]),
         ("T4.transfer", "a graph-trained agent loses with predicted waypoints (SPL #2 < #1, #7 < #6)", ["1", "2", "6", "7"],
@@ -91,19 +91,12 @@ def table4_claims(evals: Mapping[str, Mapping[str, Any]], seed: int = 0) -> tupl
         ("T4.cma_aug_vs_graph", "CMA with augmented waypoints reaches CMA on the graph (SPL #4 >= #1 - 1)", ["1", "4"],
          lambda: [better(evals, "4", "1", "SPL", seed, offset=-1.0)]),
     ]
-    for agent in ("cma", "vlnbert"):
-        trained = "4" if agent == "cma" else "9"
-        specs.append((f"S.language.{agent}", f"the trained {agent} beats its no-language variant (SR, predictor-aug)",
-                      [trained, f"no-language:{agent}"], lambda t=trained, a=agent: [better(evals, t, f"no-language:{a}", "SR", seed)]))
-    for r in PAPER_ROWS + CONTROL_ROWS[-2:]:
-        rnd = RANDOM_OF_SPACE[r.evaluated_actions]
-        specs.append((f"S.random.{r.row}", f"row {r.row} beats the random agent of its action space (SR)", [r.row, rnd],
-                      lambda w=r.row, lo=rnd: [better(evals, w, lo, "SR", seed)]))
-    for space in ("graph", "predictor", "lowlevel"):
-        specs.append((f"S.oracle.{space}", f"oracle SR >= 95% with {space} actions", [f"oracle:{space}"],
-                      lambda s=space: [above(evals[f"oracle:{s}"], "SR", 95.0, seed)]))
-    from vlnrepro.experiments.r2r_tables import claims_of_rows
-
+    specs += [beats_spec(f"S.language.{agent}", f"the trained {agent} beats its no-language variant (SR, predictor-aug)",
+                         evals, trained, f"no-language:{agent}", seed) for agent, trained in (("cma", "4"), ("vlnbert", "9"))]
+    specs += [beats_spec(f"S.random.{r.row}", f"row {r.row} beats the random agent of its action space (SR)",
+                         evals, r.row, RANDOM_OF_SPACE[r.evaluated_actions], seed) for r in PAPER_ROWS + CONTROL_ROWS[-2:]]
+    specs += [oracle_spec(f"S.oracle.{space}", f"oracle SR >= 95% with {space} actions", evals, f"oracle:{space}", seed)
+              for space in ("graph", "predictor", "lowlevel")]
     return claims_of_rows(specs, have)
 
 
