@@ -96,6 +96,33 @@ def test_timings_record_their_machine_and_are_reused_while_the_key_matches(tmp_p
     assert runner.time_episodes(row, "val_unseen", 2) == first  # cached: the same seconds, not a new timing
 
 
+def test_rows_are_timed_in_one_interleaved_pass_and_retimed_on_request(tmp_path, monkeypatch) -> None:
+    from vlnrepro.experiments.agent_tables import Row
+    from vlnrepro.training import trainer
+
+    runner, graph = _oracle_runner(tmp_path)
+    rnd = Row("random:graph", "random", "graph", group="control")
+    order = []
+    real = trainer.evaluate_tasks
+
+    def spy(tasks, space, world, policy, predictor, batch, dataset, agent, seed, progress=False):
+        order.append((agent, str(tasks[0].episode.episode_id)))
+        return real(tasks, space, world, policy, predictor, batch, dataset, agent, seed, progress=progress)
+
+    monkeypatch.setattr(trainer, "evaluate_tasks", spy)
+    first = runner.time_rows([graph, rnd], "val_unseen", 2)
+    assert [a for a, _ in order] == ["oracle", "random", "oracle", "random"]  # episode i of every row, then i + 1
+    assert order[0][1] == order[1][1] != order[2][1] == order[3][1]
+    entry = json.loads((runner.run_dir(rnd) / "evaluations.json").read_text())["time:val_unseen:2"]
+    assert entry["timed_with"] == ["oracle:graph", "random:graph"] and set(entry["cpu_seconds_per_episode"]) == set(first["random:graph"])
+    assert len(entry["loadavg"]) == 2
+    order.clear()
+    assert runner.time_rows([graph, rnd], "val_unseen", 2) == first and order == []  # cached
+    again = runner.time_rows([rnd], "val_unseen", 2, retime=True)
+    assert [a for a, _ in order] == ["random", "random"] and set(again["random:graph"]) == set(first["random:graph"])
+    assert json.loads((runner.run_dir(rnd) / "evaluations.json").read_text())["time:val_unseen:2"]["timed_with"] == ["random:graph"]
+
+
 def test_train_command_records_the_machine_before_training(tmp_path, monkeypatch) -> None:
     import argparse
 

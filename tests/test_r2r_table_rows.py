@@ -21,7 +21,7 @@ class _FakeRunner:
     def __init__(self, profile, output_dir, seed=0, progress=True):
         self.timings = {}
 
-    def regenerate(self, rows, splits, time_split="", time_episodes=0):
+    def regenerate(self, rows, splits, time_split="", time_episodes=0, retime=False):
         _FakeRunner.regenerated = [r.row for r in rows]
         rng = np.random.default_rng(0)
         evals = {(r.row, s): _stats(rng.random(50) < (0.6 if r.row in ("1", "2") else 0.2)) for r in rows for s in splits}
@@ -82,7 +82,7 @@ def test_tables_1_and_2_carry_oracle_and_random_controls_of_their_own_action_spa
 class _ControlRunner(_FakeRunner):
     """Trained rows succeed 60%, random controls 5%, the oracle of graph-teleport 80% (below the 95% bar), others 100%."""
 
-    def regenerate(self, rows, splits, time_split="", time_episodes=0):
+    def regenerate(self, rows, splits, time_split="", time_episodes=0, retime=False):
         _FakeRunner.regenerated = [r.row for r in rows]
         rng = np.random.default_rng(0)
         rate = {"random": 0.05, "oracle": 1.0}
@@ -142,6 +142,8 @@ def test_regenerate_times_paper_rows_only(tmp_path):
     timed = []
     runner.train = lambda r: None
     runner.evaluate = lambda r, split: {}
-    runner.time_episodes = lambda r, split, n: timed.append(r.row) or {"0": 1.0}
+    runner.time_rows = lambda rows, split, n, retime=False: timed.append(([r.row for r in rows], retime)) or {r.row: {"0": 1.0} for r in rows}
     _, times = runner.regenerate(rt.TABLE1_ROWS[:2] + rt.TABLE1_CONTROLS, rt.SPLITS, "val_unseen", 3)
-    assert timed == ["1", "2"] and set(times) == {"1", "2"}
+    assert timed == [(["1", "2"], False)] and set(times) == {"1", "2"}  # the paper rows, in one pass
+    runner.regenerate(rt.TABLE1_ROWS[:2], rt.SPLITS, "val_unseen", 3, retime=True)
+    assert timed[-1] == (["1", "2"], True)

@@ -218,46 +218,80 @@ class AgentRunner:
     def time_episodes(self, row: Row, split: str = "val_unseen", n: int = 10) -> dict[str, float]:
         """Seconds of exact inference (render + encode + act, one episode at a time, one process) per episode id of the
         split's first n episodes; cached in evaluations.json under its key (timings are not rerun while it matches)."""
+        return self.time_rows([row], split, n)[row.row]
+
+    def time_rows(self, rows: Sequence[Row], split: str = "val_unseen", n: int = 10, retime: bool = False
+                  ) -> dict[str, dict[str, float]]:
+        """time_episodes of several rows: the rows without a cached timing (every row with retime) are timed in one
+        interleaved pass, episode i of every row before episode i + 1, so that a load that comes and goes on a shared
+        machine falls on every row alike (the Time claims are paired over episodes). Each entry also keeps the CPU
+        seconds of the process per episode, the rows timed with it and the load average (provenance)."""
         from vlnrepro.training.trainer import evaluate_tasks
 
-        out = self.run_dir(row)
-        if row.trained:
-            self.train(row)
-        name = f"time:{row.split_name(split)}:{int(n)}"
-        key = self._eval_key(row, split, "exact", n)
-        index_path = out / "evaluations.json"
-        index = read_json(index_path) if index_path.exists() else {}
-        if index.get(name, {}).get("key") == key:
-            return {str(k): float(v) for k, v in index[name]["seconds_per_episode"].items()}
-        world = self.world(row.dataset, "exact", row.sliding)
-        space, policy, agent, tokens, predictor = self.actor(row, out, world)
-        seconds = {}
-        for task in world.tasks(split, tokens, n):
-            t0 = time.perf_counter()
-            evaluate_tasks([task], space, world, policy, predictor, 1, row.dataset, agent, self.seed, progress=False)
-            seconds[str(task.episode.episode_id)] = time.perf_counter() - t0
-        out.mkdir(parents=True, exist_ok=True)
-        index = read_json(index_path) if index_path.exists() else {}
-        index[name] = {"key": key, "episodes": len(seconds), "seconds_per_episode": seconds,
-                       "machine": machine_label()}  # the timings' machine (provenance, not part of the key)
-        atomic_write_json(index_path, index)
-        return seconds
+        out: dict[str, dict[str, float]] = {}
+        todo = []
+        for row in rows:
+            if row.trained:
+                self.train(row)
+            name, key = f"time:{row.split_name(split)}:{int(n)}", self._eval_key(row, split, "exact", n)
+            index_path = self.run_dir(row) / "evaluations.json"
+            cached = (read_json(index_path) if index_path.exists() else {}).get(name, {})
+            if cached.get("key") == key and not retime:
+                out[row.row] = {str(k): float(v) for k, v in cached["seconds_per_episode"].items()}
+                continue
+            world = self.world(row.dataset, "exact", row.sliding)
+            space, policy, agent, tokens, predictor = self.actor(row, self.run_dir(row), world)
+            todo.append((row, name, key, world, space, policy, agent, predictor, list(world.tasks(split, tokens, n))))
+        wall: dict[str, dict[str, float]] = {r.row: {} for r, *_ in todo}
+        cpu: dict[str, dict[str, float]] = {r.row: {} for r, *_ in todo}
+        load0 = _loadavg()
+        for i in range(max((len(t[-1]) for t in todo), default=0)):
+            for row, _, _, world, space, policy, agent, predictor, tasks in todo:
+                if i >= len(tasks):
+                    continue
+                t0, c0 = time.perf_counter(), time.process_time()
+                evaluate_tasks([tasks[i]], space, world, policy, predictor, 1, row.dataset, agent, self.seed, progress=False)
+                eid = str(tasks[i].episode.episode_id)
+                wall[row.row][eid], cpu[row.row][eid] = time.perf_counter() - t0, time.process_time() - c0
+        together = [r.row for r, *_ in todo]
+        for row, name, key, *_ in todo:
+            index_path = self.run_dir(row) / "evaluations.json"
+            index_path.parent.mkdir(parents=True, exist_ok=True)
+            index = read_json(index_path) if index_path.exists() else {}
+            index[name] = {"key": key, "episodes": len(wall[row.row]), "seconds_per_episode": wall[row.row],
+                           "cpu_seconds_per_episode": cpu[row.row], "timed_with": together, "loadavg": [load0, _loadavg()],
+                           "machine": machine_label()}  # all but the key and seconds: provenance
+            atomic_write_json(index_path, index)
+            out[row.row] = wall[row.row]
+        return out
 
-    def regenerate(self, rows: Sequence[Row], splits: Sequence[str], time_split: str = "", time_episodes: int = 0
-                   ) -> tuple[dict[tuple[str, str], dict[str, Any]], dict[str, dict[str, float]]]:
+    def regenerate(self, rows: Sequence[Row], splits: Sequence[str], time_split: str = "", time_episodes: int = 0,
+                   retime: bool = False) -> tuple[dict[tuple[str, str], dict[str, Any]], dict[str, dict[str, float]]]:
         """Train (once) and evaluate every row on the splits, and time exact inference of the paper rows when asked
-        (controls are not timed): (evals, times)."""
+        (controls are not timed; the untimed rows, every one with retime, in one interleaved pass): (evals, times)."""
         evals: dict[tuple[str, str], dict[str, Any]] = {}
-        times: dict[str, dict[str, float]] = {}
         for r in rows:
             t0 = time.perf_counter()
             self.train(r)
             for split in splits:
                 evals[(r.row, split)] = self.evaluate(r, split)
-            if time_split and time_episodes > 0 and r.group == "paper":
-                times[r.row] = self.time_episodes(r, time_split, time_episodes)
             self.timings[f"row {r.row}"] = time.perf_counter() - t0
+        timed = [r for r in rows if r.group == "paper"] if time_split and time_episodes > 0 else []
+        t0 = time.perf_counter()
+        times = self.time_rows(timed, time_split, time_episodes, retime) if timed else {}
+        if timed:
+            self.timings["timing"] = time.perf_counter() - t0
         return evals, times
+
+
+def _loadavg() -> float:
+    """The 1-minute load average (NaN where the platform has none)."""
+    import os
+
+    try:
+        return float(os.getloadavg()[0])
+    except (AttributeError, OSError):
+        return float("nan")
 
 
 def pick_rows(rows: Sequence[Row], ids: Sequence[str] | None, table: str) -> tuple[Row, ...]:

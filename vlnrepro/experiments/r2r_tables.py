@@ -149,12 +149,13 @@ def tableA1claims_of_rows(evals: Mapping[tuple[str, str], Mapping[str, Any]], se
                      parts_needed, parts)], have)
 
 
-def _run(profile: str, output_dir: str | Path, seed: int, rows: Sequence[Row], time_episodes: int, progress: bool) -> tuple[AgentRunner, Any, Any]:
-    """Train + evaluate rows (and time them when asked)."""
+def _run(profile: str, output_dir: str | Path, seed: int, rows: Sequence[Row], time_episodes: int, progress: bool,
+         retime: bool = False) -> tuple[AgentRunner, Any, Any]:
+    """Train + evaluate rows (and time them when asked; retime: time every paper row again, in one interleaved pass)."""
     prof = load_profile(profile)
     runner = AgentRunner(prof, output_dir, seed, progress)
     n = auto_count(prof, time_episodes, TIME_PER, 1) if time_episodes >= 0 else 0
-    evals, times = runner.regenerate(rows, SPLITS, "val_unseen" if n > 0 else "", n)
+    evals, times = runner.regenerate(rows, SPLITS, "val_unseen" if n > 0 else "", n, retime)
     return runner, evals, times
 
 
@@ -188,11 +189,12 @@ TABLE2 = FlaggedTable("Table 2", TABLE2_ROWS, TABLE2_CONTROLS, TABLE2_FLAGS, ("s
 
 
 def flagged_table(spec: FlaggedTable, profile: str, output_dir: str | Path, seed: int = 0, time_episodes: int = 0,
-                  progress: bool = True, rows: Sequence[str] | None = None) -> AgentTableResult:
+                  progress: bool = True, rows: Sequence[str] | None = None, retime: bool = False) -> AgentTableResult:
     """Train, evaluate and time the chosen rows of Table 1 or 2, and judge its claims (time_episodes 0: auto, < 0: no
-    timing; rows: the row ids to regenerate, None = all; claims needing other rows are listed as not run)."""
+    timing; rows: the row ids to regenerate, None = all; claims needing other rows are listed as not run; retime: time
+    every chosen paper row again in one interleaved pass, for Times measured under the same load)."""
     chosen = pick_rows(spec.rows + spec.controls, rows, spec.name)
-    runner, evals, times = _run(profile, output_dir, seed, chosen, time_episodes, progress)
+    runner, evals, times = _run(profile, output_dir, seed, chosen, time_episodes, progress, retime)
     table = _flag_columns(agent_table(chosen, evals, SPLITS, COLUMNS, _time_table(times, chosen)), spec.flags, spec.flag_names, spec.rows)
     unseen = {r.row: evals[(r.row, "val_unseen")] for r in chosen}
     claims, missing = spec.claims(unseen, times, seed)
@@ -201,15 +203,15 @@ def flagged_table(spec: FlaggedTable, profile: str, output_dir: str | Path, seed
 
 
 def table1(profile: str, output_dir: str | Path, seed: int = 0, time_episodes: int = 0, progress: bool = True,
-           rows: Sequence[str] | None = None) -> AgentTableResult:
+           rows: Sequence[str] | None = None, retime: bool = False) -> AgentTableResult:
     """Table 1: CMA with graph / graph-select / graph-teleport / low-level actions, + controls (as flagged_table)."""
-    return flagged_table(TABLE1, profile, output_dir, seed, time_episodes, progress, rows)
+    return flagged_table(TABLE1, profile, output_dir, seed, time_episodes, progress, rows, retime)
 
 
 def table2(profile: str, output_dir: str | Path, seed: int = 0, time_episodes: int = 0, progress: bool = True,
-           rows: Sequence[str] | None = None) -> AgentTableResult:
+           rows: Sequence[str] | None = None, retime: bool = False) -> AgentTableResult:
     """Table 2: CMA with low-level / fixed:D / fixed-select:D actions, + controls (as flagged_table)."""
-    return flagged_table(TABLE2, profile, output_dir, seed, time_episodes, progress, rows)
+    return flagged_table(TABLE2, profile, output_dir, seed, time_episodes, progress, rows, retime)
 
 
 def tableA1(profile: str, output_dir: str | Path, seed: int = 0, progress: bool = True,
