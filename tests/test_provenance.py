@@ -121,6 +121,12 @@ def test_rows_are_timed_in_one_interleaved_pass_and_retimed_on_request(tmp_path,
     again = runner.time_rows([rnd], "val_unseen", 2, retime=True)
     assert [a for a, _ in order] == ["random", "random"] and set(again["random:graph"]) == set(first["random:graph"])
     assert json.loads((runner.run_dir(rnd) / "evaluations.json").read_text())["time:val_unseen:2"]["timed_with"] == ["random:graph"]
+    trained = Row("1", "cma", "graph")
+    runner.train = lambda r: None  # a committed run folder (spec.json, results) without its checkpoint
+    runner.run_dir(trained).mkdir(parents=True)
+    (runner.run_dir(trained) / "spec.json").write_text("{}")
+    with pytest.raises(FileNotFoundError, match="best.pt.*only runs trained on this machine"):
+        runner.time_rows([rnd, trained], "val_unseen", 2, retime=True)
 
 
 def test_train_command_records_the_machine_before_training(tmp_path, monkeypatch) -> None:

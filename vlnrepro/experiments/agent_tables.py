@@ -239,6 +239,10 @@ class AgentRunner:
             if cached.get("key") == key and not retime:
                 out[row.row] = {str(k): float(v) for k, v in cached["seconds_per_episode"].items()}
                 continue
+            if row.trained and not (self.run_dir(row) / "best.pt").exists():
+                raise FileNotFoundError(f"{self.run_dir(row) / 'best.pt'}: row {row.row} has no cached timing of {name} (or retime "
+                                        "was asked) and no checkpoint to time; checkpoints are not committed, so only runs "
+                                        "trained on this machine can be timed again")
             world = self.world(row.dataset, "exact", row.sliding)
             space, policy, agent, tokens, predictor = self.actor(row, self.run_dir(row), world)
             todo.append((row, name, key, world, space, policy, agent, predictor, list(world.tasks(split, tokens, n))))
