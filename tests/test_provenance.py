@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from vlnrepro.code_version import module_closure
@@ -125,8 +126,10 @@ def test_rows_are_timed_in_one_interleaved_pass_and_retimed_on_request(tmp_path,
     runner.train = lambda r: None  # a committed run folder (spec.json, results) without its checkpoint
     runner.run_dir(trained).mkdir(parents=True)
     (runner.run_dir(trained) / "spec.json").write_text("{}")
-    with pytest.raises(FileNotFoundError, match="best.pt.*only runs trained on this machine"):
-        runner.time_rows([rnd, trained], "val_unseen", 2, retime=True)
+    assert set(runner.time_rows([rnd, trained], "val_unseen", 2, retime=True)) == {"random:graph"}
+    assert "best.pt" in runner.untimed["1"] and "only runs trained on this machine" in runner.untimed["1"]
+    with pytest.raises(FileNotFoundError, match="best.pt"):
+        runner.time_episodes(trained, "val_unseen", 2)
 
 
 def test_train_command_records_the_machine_before_training(tmp_path, monkeypatch) -> None:
@@ -148,3 +151,14 @@ def test_train_command_records_the_machine_before_training(tmp_path, monkeypatch
     (entry,) = seen["entries"]
     assert entry["event"] == "train" and entry["from_epoch"] == 0 and entry["processes"] == 1
     assert entry["cpu"] == pv.machine_info()["cpu"]
+
+
+def test_timing_features_render_and_encode_every_pose() -> None:
+    from vlnrepro.experiments.agent_tables import UncachedFeatures
+
+    calls = []
+    cache = UncachedFeatures("enc")
+    compute = lambda p, h: calls.append((tuple(p), h)) or {"rgb": np.zeros(2)}
+    for _ in range(3):
+        cache.get_or_compute("bench_train_000", [1.0, 0.0, 2.0], 0.5, compute)
+    assert len(calls) == 3 and cache.stats["misses"] == 3  # no memory, no disk

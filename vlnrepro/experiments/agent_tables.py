@@ -99,6 +99,7 @@ class AgentRunner:
         self.cache_dir = self.results_dir / "cache"
         self.runs_dir = self.results_dir / "runs"
         self._worlds: dict[tuple[str, str, bool | None], Any] = {}
+        self.untimed: dict[str, str] = {}  # row id -> why time_rows could not time it
         self._factory = world_factory
         self.timings: dict[str, float] = {}
 
@@ -113,6 +114,24 @@ class AgentRunner:
                 from vlnrepro.training.world import World
 
                 self._worlds[key] = World(self.profile, self.cache_dir, 0, dataset, obs, sliding)
+        return self._worlds[key]
+
+    def timing_world(self, dataset: str, sliding: bool | None = None) -> Any:
+        """A World of exact observations whose per-pose feature cache is off, so that a timed episode renders and
+        encodes at every decision (a graph agent revisits node poses that an earlier evaluation, or another row,
+        has cached on disk; timed through that cache its Time was a fraction of the work)."""
+        key = (dataset, "exact-timing", sliding)
+        if key not in self._worlds:
+            if self._factory is not None:  # a stand-in world (tests)
+                world = self._factory(dataset, "exact") if sliding is None else self._factory(dataset, "exact", sliding)
+            else:
+                from vlnrepro.training.world import World
+
+                world = World(self.profile, self.cache_dir, 0, dataset, "exact", sliding)
+                # World has no switch for its pose cache (adding one re-keys every run: REPRODUCE, changes waiting for
+                # the next re-key), so the timing world gets a cache that always computes, set before first use
+                world._features = UncachedFeatures(world.encoder().version)
+            self._worlds[key] = world
         return self._worlds[key]
 
     def run_dir(self, row: Row) -> Path:
@@ -218,14 +237,19 @@ class AgentRunner:
     def time_episodes(self, row: Row, split: str = "val_unseen", n: int = 10) -> dict[str, float]:
         """Seconds of exact inference (render + encode + act, one episode at a time, one process) per episode id of the
         split's first n episodes; cached in evaluations.json under its key (timings are not rerun while it matches)."""
-        return self.time_rows([row], split, n)[row.row]
+        times = self.time_rows([row], split, n)
+        if row.row not in times:
+            raise FileNotFoundError(f"row {row.row}: {self.untimed[row.row]}")
+        return times[row.row]
 
     def time_rows(self, rows: Sequence[Row], split: str = "val_unseen", n: int = 10, retime: bool = False
                   ) -> dict[str, dict[str, float]]:
         """time_episodes of several rows: the rows without a cached timing (every row with retime) are timed in one
         interleaved pass, episode i of every row before episode i + 1, so that a load that comes and goes on a shared
         machine falls on every row alike (the Time claims are paired over episodes). Each entry also keeps the CPU
-        seconds of the process per episode, the rows timed with it and the load average (provenance)."""
+        seconds of the process per episode, the rows timed with it and the load average (provenance). Observations are
+        rendered and encoded at every decision (`timing_world`). A trained row without a valid timing and without its
+        checkpoint is left out, with the reason in `self.untimed`."""
         from vlnrepro.training.trainer import evaluate_tasks
 
         out: dict[str, dict[str, float]] = {}
@@ -233,17 +257,18 @@ class AgentRunner:
         for row in rows:
             if row.trained:
                 self.train(row)
-            name, key = f"time:{row.split_name(split)}:{int(n)}", self._eval_key(row, split, "exact", n)
+            name = f"time:{row.split_name(split)}:{int(n)}"
+            key = result_files.spec_digest({"evaluation": self._eval_key(row, split, "exact", n), "pose_cache": False})
             index_path = self.run_dir(row) / "evaluations.json"
             cached = (read_json(index_path) if index_path.exists() else {}).get(name, {})
             if cached.get("key") == key and not retime:
                 out[row.row] = {str(k): float(v) for k, v in cached["seconds_per_episode"].items()}
                 continue
             if row.trained and not (self.run_dir(row) / "best.pt").exists():
-                raise FileNotFoundError(f"{self.run_dir(row) / 'best.pt'}: row {row.row} has no cached timing of {name} (or retime "
-                                        "was asked) and no checkpoint to time; checkpoints are not committed, so only runs "
-                                        "trained on this machine can be timed again")
-            world = self.world(row.dataset, "exact", row.sliding)
+                self.untimed[row.row] = (f"no timing of {name} without the pose cache, and no {self.run_dir(row) / 'best.pt'} "
+                                         "to time (checkpoints are not committed: only runs trained on this machine can be timed)")
+                continue
+            world = self.timing_world(row.dataset, row.sliding)
             space, policy, agent, tokens, predictor = self.actor(row, self.run_dir(row), world)
             todo.append((row, name, key, world, space, policy, agent, predictor, list(world.tasks(split, tokens, n))))
         wall: dict[str, dict[str, float]] = {r.row: {} for r, *_ in todo}
@@ -257,6 +282,11 @@ class AgentRunner:
                 evaluate_tasks([tasks[i]], space, world, policy, predictor, 1, row.dataset, agent, self.seed, progress=False)
                 eid = str(tasks[i].episode.episode_id)
                 wall[row.row][eid], cpu[row.row][eid] = time.perf_counter() - t0, time.process_time() - c0
+        for world in {id(t[3]): t[3] for t in todo if t[0].trained}.values():  # trained agents observe (oracles need not)
+            bypass = getattr(world, "_features", None)
+            if self._factory is None and (not isinstance(bypass, UncachedFeatures) or not bypass.stats["misses"]):
+                raise RuntimeError("timing: the World's pose cache was not bypassed (World.observe_exact no longer uses "
+                                   "`_features`?); the Times would be partly cache reads")
         together = [r.row for r, *_ in todo]
         for row, name, key, *_ in todo:
             index_path = self.run_dir(row) / "evaluations.json"
@@ -286,6 +316,23 @@ class AgentRunner:
         if timed:
             self.timings["timing"] = time.perf_counter() - t0
         return evals, times
+
+
+class UncachedFeatures:
+    """Stands in for a World's FeatureCache in timing: every pose is rendered and encoded (nothing read or written)."""
+
+    def __init__(self, encoder_version: str):
+        self.encoder_version = encoder_version
+        self.stats = {"memory_hits": 0, "disk_hits": 0, "misses": 0, "corrupt": 0}
+
+    def get_or_compute(self, scene_id: str, position: Sequence[float], heading: float,
+                       compute_fn: Callable[[np.ndarray, float], Mapping[str, np.ndarray]]) -> dict[str, np.ndarray]:
+        """compute_fn at the quantized pose, as FeatureCache computes a miss."""
+        from vlnrepro.encoders.features import dequantize_pose, quantize_pose
+
+        self.stats["misses"] += 1
+        qpos, qh = quantize_pose(position, heading)
+        return {k: np.array(v) for k, v in compute_fn(*dequantize_pose(qpos, qh)).items()}
 
 
 def _loadavg() -> float:

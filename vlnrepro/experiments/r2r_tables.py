@@ -199,7 +199,8 @@ def flagged_table(spec: FlaggedTable, profile: str, output_dir: str | Path, seed
     unseen = {r.row: evals[(r.row, "val_unseen")] for r in chosen}
     claims, missing = spec.claims(unseen, times, seed)
     sc, sm = sanity_claims(unseen, chosen, spec.prefix, seed)
-    return AgentTableResult(table, claims + sc, missing + sm, evals, times, dict(runner.timings))
+    untimed = [f"Time of row {r}: {why}" for r, why in getattr(runner, "untimed", {}).items()]
+    return AgentTableResult(table, claims + sc, missing + sm + untimed, evals, times, dict(runner.timings))
 
 
 def table1(profile: str, output_dir: str | Path, seed: int = 0, time_episodes: int = 0, progress: bool = True,
