@@ -147,3 +147,18 @@ def test_regenerate_times_paper_rows_only(tmp_path):
     assert timed == [(["1", "2"], False)] and set(times) == {"1", "2"}  # the paper rows, in one pass
     runner.regenerate(rt.TABLE1_ROWS[:2], rt.SPLITS, "val_unseen", 3, retime=True)
     assert timed[-1] == (["1", "2"], True)
+
+
+def test_time_claims_are_judged_on_paired_per_episode_seconds():
+    rng = np.random.default_rng(1)
+    base = rng.uniform(1.0, 2.0, 20)
+    times = {r: {str(i): float(v) for i, v in enumerate(base * f)} for r, f in (("1", 1.0), ("2", 5.0), ("3", 1.2), ("4", 3.0))}
+    evals = {r: _stats(rng.random(20) < 0.5) for r in ("1", "2", "3", "4")}
+    claims, missing = rt.table1claims_of_rows(evals, times)
+    assert {c.id: c.verdict() for c in claims}["T1.time"] == "held" and not missing
+    slow = {r: {str(i): float(v) for i, v in enumerate(base * (9 - int(r)))} for r in map(str, range(1, 9))}  # faster as D grows
+    claims, _ = rt.table2claims_of_rows({r: _stats(np.ones(20)) for r in slow}, slow)
+    assert {c.id: c.verdict() for c in claims}["T2.time"] == "held"
+    slow["4"] = {k: v * 10 for k, v in slow["4"].items()}  # fixed:3 slower than fixed:2
+    claims, _ = rt.table2claims_of_rows({r: _stats(np.ones(20)) for r in slow}, slow)
+    assert {c.id: c.verdict() for c in claims}["T2.time"] == "not held"

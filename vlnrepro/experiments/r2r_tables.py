@@ -24,7 +24,8 @@ from vlnrepro.experiments.agent_tables import (AgentRunner, ClaimSpec, Row, agen
 from vlnrepro.experiments.results import Claim
 
 SPLITS = ("val_seen", "val_unseen")
-TIME_PER = 30  # time_episodes=0: one val-unseen episode in 30 is timed (smoke 1, full 20)
+TIME_PER = 30  # time_episodes=0: one val-unseen episode in 30 is timed (full 20; smoke 0: its 8 episodes time none,
+# since uncached exact inference of its untrained stand-ins, walking to the action cap, cost ~9 min; time_episodes > 0 times them)
 COLUMNS = ("NE", "nDTW", "SR", "SPL")
 
 TABLE1_NOTEBOOK = "01_table1_high_level_actions"
@@ -154,7 +155,7 @@ def _run(profile: str, output_dir: str | Path, seed: int, rows: Sequence[Row], t
     """Train + evaluate rows (and time them when asked; retime: time every paper row again, in one interleaved pass)."""
     prof = load_profile(profile)
     runner = AgentRunner(prof, output_dir, seed, progress)
-    n = auto_count(prof, time_episodes, TIME_PER, 1) if time_episodes >= 0 else 0
+    n = auto_count(prof, time_episodes, TIME_PER, 0) if time_episodes >= 0 else 0
     evals, times = runner.regenerate(rows, SPLITS, "val_unseen" if n > 0 else "", n, retime)
     return runner, evals, times
 
