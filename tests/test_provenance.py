@@ -154,10 +154,10 @@ def test_train_command_records_the_machine_before_training(tmp_path, monkeypatch
 
 
 def test_timing_features_render_and_encode_every_pose() -> None:
-    from vlnrepro.experiments.agent_tables import UncachedFeatures
+    from vlnrepro.experiments.agent_tables import uncached_features
 
     calls = []
-    cache = UncachedFeatures("enc")
+    cache = uncached_features("enc")
     compute = lambda p, h: calls.append((tuple(p), h)) or {"rgb": np.zeros(2)}
     for _ in range(3):
         cache.get_or_compute("bench_train_000", [1.0, 0.0, 2.0], 0.5, compute)

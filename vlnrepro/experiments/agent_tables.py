@@ -10,9 +10,10 @@ over the episodes two rows share, which every agent claim uses.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
@@ -90,6 +91,21 @@ def predictor_weights_digest(predictor: Any) -> str:
     return state_dict_digest(model)[:16]
 
 
+@dataclass
+class _Timing:
+    """One row of a timing pass: where its entry goes, its World, evaluate_tasks' arguments after the tasks, its
+    episodes, and the seconds measured so far (wall and process CPU, per episode id)."""
+
+    row: Row
+    name: str
+    key: str
+    world: Any
+    run_args: tuple[Any, ...]
+    tasks: list[Any]
+    wall: dict[str, float] = field(default_factory=dict)
+    cpu: dict[str, float] = field(default_factory=dict)
+
+
 class AgentRunner:
     """Trains and evaluates rows of one profile (worlds per dataset and observation source built lazily)."""
 
@@ -130,7 +146,7 @@ class AgentRunner:
                 world = World(self.profile, self.cache_dir, 0, dataset, "exact", sliding)
                 # World has no switch for its pose cache (adding one re-keys every run: REPRODUCE, changes waiting for
                 # the next re-key), so the timing world gets a cache that always computes, set before first use
-                world._features = UncachedFeatures(world.encoder().version)
+                world._features = uncached_features(world.encoder().version)
             self._worlds[key] = world
         return self._worlds[key]
 
@@ -253,7 +269,7 @@ class AgentRunner:
         from vlnrepro.training.trainer import evaluate_tasks
 
         out: dict[str, dict[str, float]] = {}
-        todo = []
+        todo: list[_Timing] = []
         for row in rows:
             if row.trained:
                 self.train(row)
@@ -263,6 +279,7 @@ class AgentRunner:
             cached = (read_json(index_path) if index_path.exists() else {}).get(name, {})
             if cached.get("key") == key and not retime:
                 out[row.row] = {str(k): float(v) for k, v in cached["seconds_per_episode"].items()}
+                self.untimed.pop(row.row, None)
                 continue
             if row.trained and not (self.run_dir(row) / "best.pt").exists():
                 self.untimed[row.row] = (f"no timing of {name} without the pose cache, and no {self.run_dir(row) / 'best.pt'} "
@@ -270,33 +287,32 @@ class AgentRunner:
                 continue
             world = self.timing_world(row.dataset, row.sliding)
             space, policy, agent, tokens, predictor = self.actor(row, self.run_dir(row), world)
-            todo.append((row, name, key, world, space, policy, agent, predictor, list(world.tasks(split, tokens, n))))
-        wall: dict[str, dict[str, float]] = {r.row: {} for r, *_ in todo}
-        cpu: dict[str, dict[str, float]] = {r.row: {} for r, *_ in todo}
+            todo.append(_Timing(row, name, key, world, (space, world, policy, predictor, 1, row.dataset, agent, self.seed),
+                                list(world.tasks(split, tokens, n))))
         load0 = _loadavg()
-        for i in range(max((len(t[-1]) for t in todo), default=0)):
-            for row, _, _, world, space, policy, agent, predictor, tasks in todo:
-                if i >= len(tasks):
-                    continue
-                t0, c0 = time.perf_counter(), time.process_time()
-                evaluate_tasks([tasks[i]], space, world, policy, predictor, 1, row.dataset, agent, self.seed, progress=False)
-                eid = str(tasks[i].episode.episode_id)
-                wall[row.row][eid], cpu[row.row][eid] = time.perf_counter() - t0, time.process_time() - c0
-        for world in {id(t[3]): t[3] for t in todo if t[0].trained}.values():  # trained agents observe (oracles need not)
+        for i in range(max((len(t.tasks) for t in todo), default=0)):
+            for t in todo:
+                if i < len(t.tasks):
+                    t0, c0 = time.perf_counter(), time.process_time()
+                    evaluate_tasks([t.tasks[i]], *t.run_args, progress=False)
+                    eid = str(t.tasks[i].episode.episode_id)
+                    t.wall[eid], t.cpu[eid] = time.perf_counter() - t0, time.process_time() - c0
+        for world in {id(t.world): t.world for t in todo if t.row.trained}.values():  # trained agents observe (oracles need not)
             bypass = getattr(world, "_features", None)
-            if self._factory is None and (not isinstance(bypass, UncachedFeatures) or not bypass.stats["misses"]):
+            if self._factory is None and (not isinstance(bypass, _uncached_class()) or not bypass.stats["misses"]):
                 raise RuntimeError("timing: the World's pose cache was not bypassed (World.observe_exact no longer uses "
                                    "`_features`?); the Times would be partly cache reads")
-        together = [r.row for r, *_ in todo]
-        for row, name, key, *_ in todo:
-            index_path = self.run_dir(row) / "evaluations.json"
+        together = [t.row.row for t in todo]
+        for t in todo:
+            index_path = self.run_dir(t.row) / "evaluations.json"
             index_path.parent.mkdir(parents=True, exist_ok=True)
             index = read_json(index_path) if index_path.exists() else {}
-            index[name] = {"key": key, "episodes": len(wall[row.row]), "seconds_per_episode": wall[row.row],
-                           "cpu_seconds_per_episode": cpu[row.row], "timed_with": together, "loadavg": [load0, _loadavg()],
-                           "machine": machine_label()}  # all but the key and seconds: provenance
+            index[t.name] = {"key": t.key, "episodes": len(t.wall), "seconds_per_episode": t.wall,
+                             "cpu_seconds_per_episode": t.cpu, "timed_with": together, "loadavg": [load0, _loadavg()],
+                             "machine": machine_label()}  # all but the key and seconds: provenance
             atomic_write_json(index_path, index)
-            out[row.row] = wall[row.row]
+            out[t.row.row] = t.wall
+            self.untimed.pop(t.row.row, None)
         return out
 
     def regenerate(self, rows: Sequence[Row], splits: Sequence[str], time_split: str = "", time_episodes: int = 0,
@@ -311,28 +327,33 @@ class AgentRunner:
                 evals[(r.row, split)] = self.evaluate(r, split)
             self.timings[f"row {r.row}"] = time.perf_counter() - t0
         timed = [r for r in rows if r.group == "paper"] if time_split and time_episodes > 0 else []
+        if not timed:
+            return evals, {}
         t0 = time.perf_counter()
-        times = self.time_rows(timed, time_split, time_episodes, retime) if timed else {}
-        if timed:
-            self.timings["timing"] = time.perf_counter() - t0
+        times = self.time_rows(timed, time_split, time_episodes, retime)
+        self.timings["timing"] = time.perf_counter() - t0
         return evals, times
 
 
-class UncachedFeatures:
-    """Stands in for a World's FeatureCache in timing: every pose is rendered and encoded (nothing read or written)."""
+@functools.cache
+def _uncached_class() -> type:
+    """FeatureCache without its disk reads, disk writes and memory (built on first use: encoders import torch)."""
+    from vlnrepro.encoders.features import FeatureCache
 
-    def __init__(self, encoder_version: str):
-        self.encoder_version = encoder_version
-        self.stats = {"memory_hits": 0, "disk_hits": 0, "misses": 0, "corrupt": 0}
+    class UncachedFeatures(FeatureCache):
+        def _read(self, key: str) -> None:
+            return None
 
-    def get_or_compute(self, scene_id: str, position: Sequence[float], heading: float,
-                       compute_fn: Callable[[np.ndarray, float], Mapping[str, np.ndarray]]) -> dict[str, np.ndarray]:
-        """compute_fn at the quantized pose, as FeatureCache computes a miss."""
-        from vlnrepro.encoders.features import dequantize_pose, quantize_pose
+        def _write(self, key: str, features: Any) -> None:
+            return None
 
-        self.stats["misses"] += 1
-        qpos, qh = quantize_pose(position, heading)
-        return {k: np.array(v) for k, v in compute_fn(*dequantize_pose(qpos, qh)).items()}
+    return UncachedFeatures
+
+
+def uncached_features(encoder_version: str) -> Any:
+    """A FeatureCache for timing that renders and encodes every pose: nothing read from or written to disk, nothing
+    remembered (memory_items=0), so each request takes FeatureCache's own miss path."""
+    return _uncached_class()("unused", encoder_version, memory_items=0)
 
 
 def _loadavg() -> float:

@@ -22,8 +22,8 @@ import numpy as np
 import pandas as pd
 
 from vlnrepro.config import Profile, load_profile
-from vlnrepro.experiments.agent_tables import (AgentRunner, Row, agent_table, beats_spec, better, claims_of_rows, contrast, oracle_spec,
-                                                  pick_rows, row_metrics)
+from vlnrepro.experiments.agent_tables import (ORACLE_SR, AgentRunner, Row, agent_table, beats_spec, better, claims_of_rows, contrast,
+                                                  oracle_spec, pick_rows, row_metrics)
 from vlnrepro.experiments.claims import bootstrap_claim
 from vlnrepro.experiments.results import Claim
 from vlnrepro.experiments.table4 import PAPER_ROWS as TABLE4_ROWS
@@ -174,7 +174,7 @@ def table6_sanity_claims(unseen: Mapping[str, Mapping[str, Any]], seed: int = 0)
     each trained predictor-aug row beats its no-language variant in SR."""
     specs = [beats_spec(f"S.random.rxr:{r.row}", f"RxR row {r.row} beats the random agent of its action space (SR, val_unseen)",
                         unseen, r.row, RANDOM_OF_SPACE[r.evaluated_actions], seed) for r in TABLE6_ROWS]
-    specs += [oracle_spec(f"S.oracle.rxr:{a}", f"RxR oracle SR >= 95% with {a} actions (val_unseen)", unseen, f"oracle:{a}", seed)
+    specs += [oracle_spec(f"S.oracle.rxr:{a}", f"RxR oracle SR >= {ORACLE_SR:g}% with {a} actions (val_unseen)", unseen, f"oracle:{a}", seed)
               for a in TABLE6_SPACES]
     specs += [beats_spec(f"S.language.rxr:{w}", f"the trained RxR {b.agent} beats its no-language variant (SR, predictor-aug, val_unseen)",
                          unseen, w, b.row, seed) for w, b in TABLE6_LANGUAGE_OF.items()]

@@ -19,7 +19,7 @@ import numpy as np
 import pandas as pd
 
 from vlnrepro.config import load_profile
-from vlnrepro.experiments.agent_tables import (AgentRunner, ClaimSpec, Row, agent_table, auto_count, beats_spec, better,
+from vlnrepro.experiments.agent_tables import (ORACLE_SR, AgentRunner, ClaimSpec, Row, agent_table, auto_count, beats_spec, better,
                                                   claims_of_rows, oracle_spec, pick_rows, row_metrics, seconds_stats, within)
 from vlnrepro.experiments.results import Claim
 
@@ -95,7 +95,7 @@ def sanity_claims(evals: Mapping[str, Mapping[str, Any]], rows: Sequence[Row], p
     specs = [beats_spec(f"S.random.{prefix}:{r.row}", f"row {r.row} ({r.evaluated_actions}) beats the random agent of its action space (SR)",
                         evals, r.row, f"random:{r.evaluated_actions}", seed)
              for r in rows if r.group == "paper" and f"random:{r.evaluated_actions}" in ids]
-    specs += [oracle_spec(f"S.oracle.{r.actions}", f"oracle SR >= 95% with {r.actions} actions", evals, r.row, seed)
+    specs += [oracle_spec(f"S.oracle.{r.actions}", f"oracle SR >= {ORACLE_SR:g}% with {r.actions} actions", evals, r.row, seed)
               for r in rows if r.agent == "oracle"]
     return claims_of_rows(specs, {k for k, v in evals.items() if v})
 

@@ -16,7 +16,7 @@ from typing import Any, Mapping, Sequence
 import pandas as pd
 
 from vlnrepro.config import load_profile
-from vlnrepro.experiments.agent_tables import (AgentRunner, ClaimSpec, Row, agent_table, auto_count, beats_spec, better,
+from vlnrepro.experiments.agent_tables import (ORACLE_SR, AgentRunner, ClaimSpec, Row, agent_table, auto_count, beats_spec, better,
                                                   claims_of_rows, contrast, oracle_spec, pick_rows, row_metrics)
 from vlnrepro.experiments.claims import bootstrap_claim
 from vlnrepro.experiments.r2r_tables import controls
@@ -95,7 +95,7 @@ def table4_claims(evals: Mapping[str, Mapping[str, Any]], seed: int = 0) -> tupl
                          evals, trained, f"no-language:{agent}", seed) for agent, trained in (("cma", "4"), ("vlnbert", "9"))]
     specs += [beats_spec(f"S.random.{r.row}", f"row {r.row} beats the random agent of its action space (SR)",
                          evals, r.row, RANDOM_OF_SPACE[r.evaluated_actions], seed) for r in PAPER_ROWS + CONTROL_ROWS[-2:]]
-    specs += [oracle_spec(f"S.oracle.{space}", f"oracle SR >= 95% with {space} actions", evals, f"oracle:{space}", seed)
+    specs += [oracle_spec(f"S.oracle.{space}", f"oracle SR >= {ORACLE_SR:g}% with {space} actions", evals, f"oracle:{space}", seed)
               for space in ("graph", "predictor", "lowlevel")]
     return claims_of_rows(specs, have)
 
