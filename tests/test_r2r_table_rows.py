@@ -43,6 +43,7 @@ def test_table1_subset_regenerates_only_its_rows_and_lists_the_claims_it_cannot_
     assert [c.id for c in res.claims] == ["T1.close"]
     assert any(m.startswith("T1.select (needs rows 4)") for m in res.not_run)
     assert any(m.startswith("T1.time") for m in res.not_run)
+    assert rt.NOT_TIMED in res.not_run  # time_episodes < 0 says that nothing was timed, not only which rows are missing
 
 
 def test_tableA1_subset_leaves_out_an_agent_without_rows(monkeypatch):
@@ -58,7 +59,8 @@ def test_table2_subset(monkeypatch):
     monkeypatch.setattr(rt, "AgentRunner", _FakeRunner)
     res = rt.table2("smoke", "unused", rows=["5", "1"], time_episodes=-1)
     assert _FakeRunner.regenerated == ["1", "5"] and list(res.table["dist_m"]) == [0.25, 0.25]
-    assert not res.claims and len(res.not_run) == 2
+    assert not res.claims and len(res.not_run) == 3 and res.not_run[-1] == rt.NOT_TIMED
+    assert rt.table2("smoke", "unused", rows=["5", "1"], time_episodes=0).not_run[-1] != rt.NOT_TIMED
 
 
 def test_tableA1_claim_names_the_split_of_each_part():

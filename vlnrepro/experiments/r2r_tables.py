@@ -24,6 +24,8 @@ from vlnrepro.experiments.agent_tables import (ORACLE_SR, AgentRunner, ClaimSpec
 from vlnrepro.experiments.results import Claim
 
 SPLITS = ("val_seen", "val_unseen")
+NOT_TIMED = ("Time: not measured in this regeneration (time_episodes < 0), so the Time column is empty and the Time "
+             "claims wait for a regeneration that times (time_episodes >= 0)")
 TIME_PER = 30  # time_episodes=0: one val-unseen episode in 30 is timed (full 20; smoke 0: its 8 episodes time none,
 # since uncached exact inference of its untrained stand-ins, walking to the action cap, cost ~9 min; time_episodes > 0 times them)
 COLUMNS = ("NE", "nDTW", "SR", "SPL")
@@ -201,6 +203,8 @@ def flagged_table(spec: FlaggedTable, profile: str, output_dir: str | Path, seed
     claims, missing = spec.claims(unseen, times, seed)
     sc, sm = sanity_claims(unseen, chosen, spec.prefix, seed)
     untimed = [f"Time of row {r}: {why}" for r, why in getattr(runner, "untimed", {}).items()]
+    if time_episodes < 0:
+        untimed.append(NOT_TIMED)
     return AgentTableResult(table, claims + sc, missing + sm + untimed, evals, times, dict(runner.timings))
 
 
