@@ -63,6 +63,24 @@ def test_table2_subset(monkeypatch):
     assert rt.table2("smoke", "unused", rows=["5", "1"], time_episodes=0).not_run[-1] != rt.NOT_TIMED
 
 
+def test_table2_plot_breaks_its_lines_at_rows_not_in_the_table(monkeypatch):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    monkeypatch.setattr(rt, "AgentRunner", _FakeRunner)
+    res = rt.table2("smoke", "unused", rows=["1", "4"], time_episodes=-1)
+    fig, axes = plt.subplots(1, 3)
+    rt.plot_fixed_distance(axes, res.table)
+    ours = {line.get_label(): line for line in axes[0].get_lines()}
+    x, y = ours["ours: no selection (fixed:D)"].get_data()
+    assert list(x) == [0.25, 1.0, 2.0, 3.0]
+    assert np.isnan(y[1]) and np.isnan(y[2]) and not np.isnan(y[0]) and not np.isnan(y[3])  # no line through D = 1, 2
+    assert len(ours["ours: view selection (fixed-select:D)"].get_xdata()) == 0
+    plt.close(fig)
+
+
 def test_tableA1_claim_names_the_split_of_each_part():
     rng = np.random.default_rng(1)
     evals = {(f"{a}:{g}", s): _stats(rng.random(60) < (0.7 if g == "mp3d" else 0.2))

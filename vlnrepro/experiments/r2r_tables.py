@@ -255,12 +255,14 @@ def vs_paper(table: pd.DataFrame, paper: pd.DataFrame, on: Sequence[str], metric
 
 def plot_fixed_distance(axes: Sequence[Any], table: pd.DataFrame, paper_numbers: pd.DataFrame | None = None) -> None:
     """SR, SPL and Time against D for the two groups (no selection / view selection) of Table 2; with paper_numbers
-    (the paper's Table 2: select, dist_m, unseen_SR, unseen_SPL, time_s_per_episode) its values as dashed lines."""
+    (the paper's Table 2: select, dist_m, unseen_SR, unseen_SPL, time_s_per_episode) its values as dashed lines. Our
+    lines break at a distance whose row is not in the table (NaN), rather than joining the rows on either side."""
     ours = table[table["group"] == "paper"] if "group" in table else table
     for ax, col, label in zip(axes, ("unseen_SR", "unseen_SPL", "time_s_per_episode"), ("SR (%)", "SPL (%)", "s / episode")):
         for sel, name, color in ((0, "no selection (fixed:D)", "C0"), (1, "view selection (fixed-select:D)", "C1")):
-            part = ours[ours["select"] == sel].sort_values("dist_m")
-            ax.plot(part["dist_m"], part[col], "o-", color=color, label=f"ours: {name}")
+            part = ours[ours["select"] == sel].set_index("dist_m")[col]
+            grid = sorted(d for s, d in TABLE2_FLAGS.values() if s == sel) if len(part) else []
+            ax.plot(grid, part.reindex(grid).to_numpy(float), "o-", color=color, label=f"ours: {name}")
             if paper_numbers is not None:
                 theirs = paper_numbers[paper_numbers["select"] == sel].sort_values("dist_m")
                 ax.plot(theirs["dist_m"], theirs[col], "x--", color=color, alpha=0.6, label=f"paper: {name}")
