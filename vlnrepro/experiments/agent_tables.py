@@ -124,13 +124,16 @@ class AgentRunner:
         obs = observations or self.profile.training.observations
         key = (dataset, obs, sliding)
         if key not in self._worlds:
-            if self._factory is not None:
-                self._worlds[key] = self._factory(dataset, obs) if sliding is None else self._factory(dataset, obs, sliding)
-            else:
-                from vlnrepro.training.world import World
-
-                self._worlds[key] = World(self.profile, self.cache_dir, 0, dataset, obs, sliding)
+            self._worlds[key] = self._new_world(dataset, obs, sliding)
         return self._worlds[key]
+
+    def _new_world(self, dataset: str, observations: str, sliding: bool | None) -> Any:
+        """A fresh World (or the tests' stand-in from the world factory), not yet remembered."""
+        if self._factory is not None:
+            return self._factory(dataset, observations) if sliding is None else self._factory(dataset, observations, sliding)
+        from vlnrepro.training.world import World
+
+        return World(self.profile, self.cache_dir, 0, dataset, observations, sliding)
 
     def timing_world(self, dataset: str, sliding: bool | None = None) -> Any:
         """A World of exact observations whose per-pose feature cache is off, so that a timed episode renders and
@@ -138,12 +141,8 @@ class AgentRunner:
         has cached on disk; timed through that cache its Time was a fraction of the work)."""
         key = (dataset, "exact-timing", sliding)
         if key not in self._worlds:
-            if self._factory is not None:  # a stand-in world (tests)
-                world = self._factory(dataset, "exact") if sliding is None else self._factory(dataset, "exact", sliding)
-            else:
-                from vlnrepro.training.world import World
-
-                world = World(self.profile, self.cache_dir, 0, dataset, "exact", sliding)
+            world = self._new_world(dataset, "exact", sliding)
+            if self._factory is None:  # a stand-in world (tests) has no pose cache
                 # World has no switch for its pose cache (adding one re-keys every run: REPRODUCE, changes waiting for
                 # the next re-key), so the timing world gets a cache that always computes, set before first use
                 world._features = uncached_features(world.encoder().version)
