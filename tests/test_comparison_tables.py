@@ -247,7 +247,13 @@ def test_table6_and_a2_pipelines_run_every_rxr_row(monkeypatch):
     _FakeRunner.calls = []
     monkeypatch.setattr(ct, "AgentRunner", _FakeRunner)
     monkeypatch.setattr(ct, "write_rxr_inference", lambda runner, row, split: f"{row.run_id(0)}/inference_{split}_rxr.jsonl")
+    ended = []  # (rows with a val-unseen evaluation handed to endings_table, split)
+    monkeypatch.setattr(ct, "endings_table", lambda runner, rows, evals, split: ended.append(
+        ({r.row for r in rows if evals.get((r.row, split))}, split)) or pd.DataFrame([{"row": "cma", "decision cap %": 50.0,
+                                                                                        "no candidate %": 25.0, "chosen STOP %": 25.0}]))
     res = ct.table6("smoke", "unused")
+    assert ended == [({"vlnce", "cma", "vlnbert", "oracle:predictor"}, "val_unseen")]
+    assert res.figures("t6", ct.TABLE6_SPLITS)["t6_unseen_fail_empty_pct_cma"] == 25.0
     called = {c[1] for c in _FakeRunner.calls}
     assert {r.run_id(0) for r in ct.TABLE6_ROWS + ct.TABLE6_CONTROLS} <= called
     assert {(c[1], c[2]) for c in _FakeRunner.calls if c[0] == "evaluate"} >= {(r.run_id(0), s) for r in ct.TABLE6_ROWS for s in ct.TABLE6_SPLITS}
@@ -260,6 +266,7 @@ def test_table6_and_a2_pipelines_run_every_rxr_row(monkeypatch):
     assert set(res.files) == {"vlnce", "cma", "vlnbert"} and res.files["cma"].endswith("inference_test_rxr.jsonl")
     _FakeRunner.calls = []
     a2 = ct.tableA2("smoke", "unused")
+    assert ended[-1] == ({r.row for r in ct.TABLEA2_ROWS}, "val_unseen") and len(a2.endings) == 1
     assert {c[1] for c in _FakeRunner.calls} == {r.run_id(0) for r in ct.TABLEA2_ROWS + ct.TABLEA2_CONTROLS}
     assert "rxr-cma-predictor-aug-sliding-s0" in {c[1] for c in _FakeRunner.calls}
     assert list(a2.table["agent"]) == ["CMA", "VLN-BERT", "oracle"] and not a2.not_run

@@ -25,6 +25,7 @@ from vlnrepro.config import Profile, load_profile
 from vlnrepro.experiments.agent_tables import (ORACLE_SR, AgentRunner, Row, agent_table, beats_spec, better, claims_of_rows, contrast,
                                                   oracle_spec, pick_rows, row_metrics)
 from vlnrepro.experiments.claims import bootstrap_claim
+from vlnrepro.experiments.failures import endings_figures, endings_table
 from vlnrepro.experiments.results import Claim
 from vlnrepro.experiments.table4 import PAPER_ROWS as TABLE4_ROWS
 from vlnrepro.experiments.table4 import RANDOM_OF_SPACE
@@ -86,16 +87,18 @@ class ComparisonResult:
     evaluations: dict[tuple[str, str], dict[str, Any]]
     timings: dict[str, float] = field(default_factory=dict)
     files: dict[str, str] = field(default_factory=dict)  # row id -> inference file written
+    endings: pd.DataFrame = field(default_factory=pd.DataFrame)  # how the val-unseen failures end (failures.endings_table)
 
     def figures(self, prefix: str, splits: Sequence[str]) -> dict[str, float]:
-        """figures.json entries: SR / SPL of every evaluated row on the splits (e.g. t5_test_sr_4)."""
+        """figures.json entries: SR / SPL of every evaluated row on the splits (e.g. t5_test_sr_4), and the endings'
+        shares of the val-unseen failures (e.g. t6_unseen_fail_cap_pct_cma; failures.endings_figures)."""
         out: dict[str, float] = {}
         for (row, split), stats in self.evaluations.items():
             if split in splits and stats:
                 m = row_metrics(stats, ["SR", "SPL"])
                 tag = split.replace("val_", "")
                 out[f"{prefix}_{tag}_sr_{row}"], out[f"{prefix}_{tag}_spl_{row}"] = m["SR"], m["SPL"]
-        return out
+        return out | endings_figures(self.endings, prefix)
 
 
 # ---------------------------------------------------------------------------------------------------- helpers
@@ -297,7 +300,8 @@ def table6(profile: str, output_dir: str | Path, seed: int = 0, controls: bool =
         claims, missing = claims + sanity, missing + sanity_missing
     notes = [f"row {r}: {why}" for r, why in blocked.items()]
     notes += [f"split {s}: the {prof.name} RxR benchmark does not build it" for s in missing_splits(prof, TABLE6_SPLITS)]
-    return ComparisonResult(table, claims, missing + notes, evals, dict(runner.timings), files)
+    endings = endings_table(runner, rows, evals, "val_unseen")
+    return ComparisonResult(table, claims, missing + notes, evals, dict(runner.timings), files, endings)
 
 
 def escape_stats(stats: Mapping[str, Mapping[str, Any]]) -> dict[str, float]:
@@ -338,7 +342,8 @@ def tableA2(profile: str, output_dir: str | Path, seed: int = 0, controls: bool 
     evals = _evaluate(runner, [r for r in rows if r.row not in blocked], ("val_unseen",), extras=True)
     claims, missing = tableA2_claims(_have(evals, "val_unseen"), seed)
     notes = [f"row {r}: {why}" for r, why in blocked.items()]
-    return ComparisonResult(tableA2_table(evals, "val_unseen", controls), claims, missing + notes, evals, dict(runner.timings))
+    return ComparisonResult(tableA2_table(evals, "val_unseen", controls), claims, missing + notes, evals, dict(runner.timings),
+                            endings=endings_table(runner, rows, evals, "val_unseen"))
 
 
 def tableA2_vs_paper(table: pd.DataFrame, paper: pd.DataFrame) -> pd.DataFrame:

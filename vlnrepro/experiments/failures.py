@@ -1,0 +1,159 @@
+"""How a row's failed episodes ended: cut off at the decision cap, a STOP forced by an empty candidate list (the
+predictor found no waypoint at the last pose, so STOP was the only action), or a STOP the agent chose among
+candidates. It tells an action space that strands its agents (RxR's predictor oracle) from a policy that stops early.
+
+The ending is read from the evaluation's predictions file: a last entry without `stop` is the cap (the engine cuts
+an episode off at the space's step limit without a STOP). For a STOP on a select space the candidate list of the
+last pose is rebuilt as the engine built it (the World's observation at that pose, the predictor's heatmap of it,
+`agents.candidates.build_candidates`, no augmentation: evaluation is greedy); on a low-level space every STOP is
+chosen. Nothing is re-run but that one candidate list per failed STOP, and (select spaces) the list at every
+episode's start pose: how many candidates the agent is offered before its first move, and how often none.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+import pandas as pd
+
+from vlnrepro.experiments.agent_tables import AgentRunner, Row
+
+CAP, EMPTY, CHOSEN = "decision cap", "no candidate", "chosen STOP"
+ENDINGS = (CAP, EMPTY, CHOSEN)
+SUCCESS = 0.5  # per-episode `success` above this is a success
+START_MEAN, START_NONE = "start candidates", "start without candidate %"  # select spaces: at the episodes' start poses
+
+
+BATCH = 64  # poses whose heatmaps are computed in one predictor pass
+
+
+def _heatmaps(predictor: Any, obs: Sequence[Any]) -> list[np.ndarray | None]:
+    """The predictor's heatmaps of panoramas in one pass, by the route the engine takes (memoized when the World
+    memoizes); Nones without a predictor."""
+    if predictor is None:
+        return [None] * len(obs)
+    if hasattr(predictor, "heatmaps_of"):
+        return list(predictor.heatmaps_of([{"rgb": o.rgb, "depth": o.depth} for o in obs]))
+    return list(predictor.heatmaps({"rgb": np.stack([o.rgb for o in obs]), "depth": np.stack([o.depth for o in obs])}))
+
+
+def candidates_at_poses(world: Any, space: Any, poses: Sequence[tuple[str, Sequence[float], float]], predictor: Any = None) -> list[int]:
+    """Number of non-STOP candidates the engine offers at each (scene id, position, heading) (select spaces)."""
+    from vlnrepro.agents.candidates import build_candidates
+
+    out: list[int] = []
+    for i in range(0, len(poses), BATCH):
+        obs, envs = [], []
+        for scene_id, position, heading in poses[i:i + BATCH]:
+            env = world.env(scene_id)
+            env.teleport(np.asarray(position, np.float64), float(heading))
+            obs.append(world.observe(scene_id, env))
+            envs.append((scene_id, env))
+        for (scene_id, env), o, hm in zip(envs, obs, _heatmaps(predictor, obs)):
+            cands = build_candidates(space, o, graph=world.graph(scene_id, space.graph), navmesh=env.navmesh,
+                                     predictor=predictor, heatmap=hm, training=False)
+            out.append(cands.k)
+    return out
+
+
+def candidates_at(world: Any, space: Any, scene_id: str, position: Sequence[float], heading: float, predictor: Any = None) -> int:
+    """Number of non-STOP candidates the engine offers at a pose of a scene (select spaces)."""
+    return candidates_at_poses(world, space, [(scene_id, position, heading)], predictor)[0]
+
+
+def failure_endings(world: Any, space: Any, stats: Mapping[str, Mapping[str, Any]],
+                    predictions: Mapping[str, Sequence[Mapping[str, Any]]], scene_of: Mapping[str, str],
+                    predictor: Any = None) -> dict[str, str]:
+    """{episode id: one of ENDINGS} of every failed episode in stats (module doc); KeyError naming a failed episode
+    without predictions or scene."""
+    from vlnrepro.agents.types import SELECT
+
+    out: dict[str, str] = {}
+    rebuild: list[str] = []  # failed STOPs on a select space: their last pose's candidate list decides
+    for eid, s in stats.items():
+        if float(s["success"]) > SUCCESS:
+            continue
+        if str(eid) not in predictions:
+            raise KeyError(f"failed episode {eid}: not in the predictions file")
+        last = predictions[str(eid)][-1]
+        if not last["stop"]:
+            out[str(eid)] = CAP
+        elif space.kind != SELECT:
+            out[str(eid)] = CHOSEN
+        elif str(eid) not in scene_of:
+            raise KeyError(f"failed episode {eid}: not among the split's episodes (no scene id)")
+        else:
+            rebuild.append(str(eid))
+    poses = [(scene_of[e], predictions[e][-1]["position"], predictions[e][-1]["heading"]) for e in rebuild]
+    for e, k in zip(rebuild, candidates_at_poses(world, space, poses, predictor)):
+        out[e] = EMPTY if k == 0 else CHOSEN
+    return {e: out[e] for e in (str(x) for x in stats) if e in out}  # in the stats' order
+
+
+def start_candidates(world: Any, space: Any, predictions: Mapping[str, Sequence[Mapping[str, Any]]],
+                     scene_of: Mapping[str, str], predictor: Any = None) -> dict[str, int]:
+    """{episode id: non-STOP candidates at the episode's start pose (its first predictions entry)} (select spaces)."""
+    ids = [e for e in predictions if e in scene_of]
+    poses = [(scene_of[e], predictions[e][0]["position"], predictions[e][0]["heading"]) for e in ids]
+    return dict(zip(ids, candidates_at_poses(world, space, poses, predictor)))
+
+
+def endings_row(label: str, episodes: int, endings: Mapping[str, str], start_k: Mapping[str, int] | None = None) -> dict[str, Any]:
+    """One table line: episodes, failures, per ending its count and % of the failures, and (select spaces) the mean
+    number of candidates at the start poses and the % of starts with none."""
+    line: dict[str, Any] = {"row": label, "episodes": int(episodes), "failures": len(endings)}
+    for e in ENDINGS:
+        n = sum(v == e for v in endings.values())
+        line[e], line[f"{e} %"] = n, 100.0 * n / len(endings) if endings else float("nan")
+    k = np.array(list(start_k.values()), float) if start_k else np.array([])
+    line[START_MEAN] = float(k.mean()) if len(k) else float("nan")
+    line[START_NONE] = float(100.0 * (k == 0).mean()) if len(k) else float("nan")
+    return line
+
+
+def row_endings(runner: AgentRunner, row: Row, split: str, stats: Mapping[str, Mapping[str, Any]]
+                ) -> tuple[dict[str, str], dict[str, int] | None]:
+    """(failure_endings, start_candidates or None on a low-level space) of a row's evaluation on a split (stats: its
+    per-episode stats, from AgentRunner.evaluate)."""
+    from vlnrepro.agents.action_spaces import action_space, capped
+    from vlnrepro.agents.types import SELECT
+    from vlnrepro.training import result_files
+    from vlnrepro.training.trainer import action_cap
+
+    obs = runner.profile.training.observations
+    world = runner.world(row.dataset, obs, row.sliding)
+    space = capped(action_space(row.evaluated_actions), action_cap(runner.profile))
+    predictions = result_files.read_predictions(runner.run_dir(row), row.split_name(split, obs, obs))
+    evaluated = {str(e) for e in stats}
+    scene_of = {str(t.episode.episode_id): t.episode.scene_id for t in world.tasks(split) if str(t.episode.episode_id) in evaluated}
+    predictor = world.predictor() if space.needs_predictor else None
+    endings = failure_endings(world, space, stats, predictions, scene_of, predictor)
+    starts = None
+    if space.kind == SELECT:
+        starts = start_candidates(world, space, {e: p for e, p in predictions.items() if e in evaluated}, scene_of, predictor)
+    return endings, starts
+
+
+def endings_table(runner: AgentRunner, rows: Sequence[Row], evaluations: Mapping[tuple[str, str], Mapping[str, Any]],
+                  split: str = "val_unseen") -> pd.DataFrame:
+    """How the failures of each evaluated row end on a split, and its start poses' candidates (rows without an
+    evaluation there are skipped)."""
+    lines = []
+    for r in rows:
+        stats = evaluations.get((r.row, split))
+        if stats:
+            lines.append(endings_row(r.row, len(stats), *row_endings(runner, r, split, stats)))
+    return pd.DataFrame(lines, columns=["row", "episodes", "failures", *(c for e in ENDINGS for c in (e, f"{e} %")),
+                                        START_MEAN, START_NONE])
+
+
+FIGURE_TAGS = {CAP: "cap", EMPTY: "empty", CHOSEN: "chosen"}  # ending -> figures.json key part
+
+
+def endings_figures(table: pd.DataFrame, prefix: str, split: str = "val_unseen") -> dict[str, float]:
+    """figures.json entries of an endings_table: <prefix>_<split tag>_fail_<cap|empty|chosen>_pct_<row>."""
+    tag = split.replace("val_", "")
+    if table.empty:
+        return {}
+    return {f"{prefix}_{tag}_fail_{FIGURE_TAGS[e]}_pct_{r['row']}": float(r[f"{e} %"]) for _, r in table.iterrows() for e in ENDINGS}
