@@ -249,7 +249,7 @@ def test_table6_and_a2_pipelines_run_every_rxr_row(monkeypatch):
     monkeypatch.setattr(ct, "write_rxr_inference", lambda runner, row, split: f"{row.run_id(0)}/inference_{split}_rxr.jsonl")
     ended = []  # (rows with a val-unseen evaluation handed to endings_table, split)
     monkeypatch.setattr(ct, "endings_table", lambda runner, rows, evals, split: ended.append(
-        ({r.row for r in rows if evals.get((r.row, split))}, split)) or pd.DataFrame([{"row": "cma", "decision cap %": 50.0,
+        ({r.row for r in rows if evals.get((r.row, split))}, split)) or pd.DataFrame([{"row": "cma", "failures": 4, "decision cap %": 50.0,
                                                                                         "no candidate %": 25.0, "chosen STOP %": 25.0}]))
     res = ct.table6("smoke", "unused")
     assert ended == [({"vlnce", "cma", "vlnbert", "oracle:predictor"}, "val_unseen")]

@@ -119,3 +119,7 @@ def test_endings_table_reads_the_runs_predictions_file(tmp_path):
     starts = [t.episode.start_position[0] for t in world.tasks()]
     assert table.loc[0, fl.START_NONE] == pytest.approx(100.0 * np.mean(np.array(starts) >= 3.0))
     assert table.loc[0, fl.START_MEAN] == pytest.approx(np.mean(np.array(starts) < 3.0))
+    figures = fl.endings_figures(table, "t6")
+    assert figures["t6_unseen_fail_empty_pct_random:predictor"] == table.loc[0, f"{fl.EMPTY} %"]
+    none_failed = fl.endings_figures(table.assign(failures=0), "t6")
+    assert none_failed == {}  # a row without failures has no shares (not NaN entries)

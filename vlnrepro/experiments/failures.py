@@ -152,8 +152,8 @@ FIGURE_TAGS = {CAP: "cap", EMPTY: "empty", CHOSEN: "chosen"}  # ending -> figure
 
 
 def endings_figures(table: pd.DataFrame, prefix: str, split: str = "val_unseen") -> dict[str, float]:
-    """figures.json entries of an endings_table: <prefix>_<split tag>_fail_<cap|empty|chosen>_pct_<row>."""
+    """figures.json entries of an endings_table: <prefix>_<split tag>_fail_<cap|empty|chosen>_pct_<row> (rows with
+    failures; one without has no shares)."""
     tag = split.replace("val_", "")
-    if table.empty:
-        return {}
-    return {f"{prefix}_{tag}_fail_{FIGURE_TAGS[e]}_pct_{r['row']}": float(r[f"{e} %"]) for _, r in table.iterrows() for e in ENDINGS}
+    return {f"{prefix}_{tag}_fail_{FIGURE_TAGS[e]}_pct_{r['row']}": float(r[f"{e} %"])
+            for _, r in table.iterrows() if r["failures"] > 0 for e in ENDINGS}
