@@ -123,3 +123,15 @@ def test_endings_table_reads_the_runs_predictions_file(tmp_path):
     assert figures["t6_unseen_fail_empty_pct_random:predictor"] == table.loc[0, f"{fl.EMPTY} %"]
     none_failed = fl.endings_figures(table.assign(failures=0), "t6")
     assert none_failed == {}  # a row without failures has no shares (not NaN entries)
+
+
+def test_table4_figures_carry_the_endings_shares():
+    import pandas as pd
+
+    from vlnrepro.experiments.table4 import Table4Result
+
+    endings = pd.DataFrame([fl.endings_row("4", 10, {"1": fl.CAP, "2": fl.EMPTY, "3": fl.CHOSEN, "4": fl.CHOSEN}, {"1": 2}),
+                            fl.endings_row("oracle:lowlevel", 10, {})])
+    res = Table4Result(pd.DataFrame(), [], [], {}, pd.DataFrame(), endings=endings)
+    figs = res.figures()
+    assert figs == {"t4_unseen_fail_cap_pct_4": 25.0, "t4_unseen_fail_empty_pct_4": 25.0, "t4_unseen_fail_chosen_pct_4": 50.0}

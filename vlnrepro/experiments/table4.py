@@ -19,6 +19,7 @@ from vlnrepro.config import load_profile
 from vlnrepro.experiments.agent_tables import (ORACLE_SR, AgentRunner, ClaimSpec, Row, agent_table, auto_count, beats_spec, better,
                                                   claims_of_rows, contrast, oracle_spec, pick_rows, row_metrics)
 from vlnrepro.experiments.claims import bootstrap_claim
+from vlnrepro.experiments.failures import endings_figures, endings_table
 from vlnrepro.experiments.r2r_tables import controls
 from vlnrepro.experiments.results import Claim
 
@@ -53,9 +54,11 @@ class Table4Result:
     exact_vs_lattice: pd.DataFrame
     timings: dict[str, float] = field(default_factory=dict)
     rows: tuple[Row, ...] = ()
+    endings: pd.DataFrame = field(default_factory=pd.DataFrame)  # how the val-unseen failures end (failures.endings_table)
 
     def figures(self) -> dict[str, float]:
-        """figures.json entries: oracle SR with predicted waypoints, and every row's val_unseen SR / SPL."""
+        """figures.json entries: oracle SR with predicted waypoints, every row's val_unseen SR / SPL, and the endings'
+        shares of its val-unseen failures (t4_unseen_fail_{cap,empty,chosen}_pct_<row>)."""
         out: dict[str, float] = {}
         unseen = {r.row: self.evaluations.get((r.row, "val_unseen"), {}) for r in self.rows}
         if unseen.get("oracle:predictor"):
@@ -64,7 +67,7 @@ class Table4Result:
             if stats:
                 m = row_metrics(stats, ["SR", "SPL"])
                 out[f"val_unseen_sr_{r}"], out[f"val_unseen_spl_{r}"] = m["SR"], m["SPL"]
-        return out
+        return out | endings_figures(self.endings, "t4")
 
 
 def select_rows(ids: Sequence[str] | None) -> tuple[Row, ...]:
@@ -140,7 +143,8 @@ def table4(profile: str, output_dir: str | Path, seed: int = 0, rows: Sequence[s
     claims, missing = table4_claims({r.row: evals.get((r.row, "val_unseen"), {}) for r in chosen}, seed)
     trained = exact_rows(chosen)
     evl = exact_vs_lattice(runner, trained, "val_unseen", exact_episodes) if trained and exact_episodes > 0 else pd.DataFrame()
-    return Table4Result(table, claims, missing, evals, evl, dict(runner.timings), chosen)
+    endings = endings_table(runner, chosen, evals, "val_unseen")
+    return Table4Result(table, claims, missing, evals, evl, dict(runner.timings), chosen, endings)
 
 
 def vs_paper(table: pd.DataFrame, paper: pd.DataFrame) -> pd.DataFrame:
