@@ -28,6 +28,20 @@ class _FakeRunner:
         return evals, {}
 
 
+ENDED: list = []  # (rows handed to endings_table, split), per call
+
+
+@pytest.fixture(autouse=True)
+def _no_endings(monkeypatch):
+    """The stand-in runners have no run folders: failures.endings_table (tested in test_failures) is recorded instead."""
+    import pandas as pd
+
+    ENDED.clear()
+    monkeypatch.setattr(rt, "endings_table", lambda runner, rows, evals, split: ENDED.append(([r.row for r in rows], split))
+                        or pd.DataFrame([{"row": rows[0].row, "failures": 2, "decision cap %": 50.0, "no candidate %": 0.0,
+                                          "chosen STOP %": 50.0}]))
+
+
 def test_pick_rows_keeps_table_order_and_names_the_table():
     assert [r.row for r in pick_rows(rt.TABLE1_ROWS, ["3", "1"], "Table 1")] == ["1", "3"]
     assert pick_rows(rt.TABLE1_ROWS, None, "Table 1") == rt.TABLE1_ROWS
@@ -58,6 +72,8 @@ def test_tableA1_subset_leaves_out_an_agent_without_rows(monkeypatch):
 def test_table2_subset(monkeypatch):
     monkeypatch.setattr(rt, "AgentRunner", _FakeRunner)
     res = rt.table2("smoke", "unused", rows=["5", "1"], time_episodes=-1)
+    assert ENDED == [(["1", "5"], "val_unseen")]  # the chosen rows' val-unseen failures, in table order
+    assert res.figures("t2")["t2_unseen_fail_cap_pct_1"] == 50.0 and len(res.endings) == 1
     assert _FakeRunner.regenerated == ["1", "5"] and list(res.table["dist_m"]) == [0.25, 0.25]
     assert not res.claims and len(res.not_run) == 3 and res.not_run[-1] == rt.NOT_TIMED
     assert rt.table2("smoke", "unused", rows=["5", "1"], time_episodes=0).not_run[-1] != rt.NOT_TIMED

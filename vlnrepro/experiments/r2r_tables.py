@@ -21,6 +21,7 @@ import pandas as pd
 from vlnrepro.config import load_profile
 from vlnrepro.experiments.agent_tables import (ORACLE_SR, AgentRunner, ClaimSpec, Row, agent_table, auto_count, beats_spec, better,
                                                   claims_of_rows, oracle_spec, pick_rows, row_metrics, seconds_stats, within)
+from vlnrepro.experiments.failures import endings_figures, endings_table
 from vlnrepro.experiments.results import Claim
 
 SPLITS = ("val_seen", "val_unseen")
@@ -68,9 +69,11 @@ class AgentTableResult:
     evaluations: dict[tuple[str, str], dict[str, Any]]
     times: dict[str, dict[str, float]] = field(default_factory=dict)
     timings: dict[str, float] = field(default_factory=dict)
+    endings: pd.DataFrame = field(default_factory=pd.DataFrame)  # how the val-unseen failures end (failures.endings_table)
 
     def figures(self, prefix: str) -> dict[str, float]:
-        """figures.json entries: val_unseen SR / SPL (and seconds per episode) of every row."""
+        """figures.json entries: val_unseen SR / SPL (and seconds per episode) of every row, and the endings' shares of
+        its val-unseen failures (<prefix>_unseen_fail_{cap,empty,chosen}_pct_<row>)."""
         out: dict[str, float] = {}
         for (row, split), stats in self.evaluations.items():
             if split == "val_unseen" and stats:
@@ -79,7 +82,7 @@ class AgentTableResult:
         for row, t in self.times.items():
             if t:
                 out[f"{prefix}_time_s_{row}"] = float(np.mean(list(t.values())))
-        return out
+        return out | endings_figures(self.endings, prefix)
 
 
 def _time_table(times: Mapping[str, Mapping[str, float]], rows: Sequence[Row]) -> dict[str, dict[str, Any]]:
@@ -205,7 +208,8 @@ def flagged_table(spec: FlaggedTable, profile: str, output_dir: str | Path, seed
     untimed = [f"Time of row {r}: {why}" for r, why in getattr(runner, "untimed", {}).items()]
     if time_episodes < 0:
         untimed.append(NOT_TIMED)
-    return AgentTableResult(table, claims + sc, missing + sm + untimed, evals, times, dict(runner.timings))
+    endings = endings_table(runner, chosen, evals, "val_unseen")
+    return AgentTableResult(table, claims + sc, missing + sm + untimed, evals, times, dict(runner.timings), endings)
 
 
 def table1(profile: str, output_dir: str | Path, seed: int = 0, time_episodes: int = 0, progress: bool = True,
