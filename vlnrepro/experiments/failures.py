@@ -4,9 +4,9 @@ candidates. It tells an action space that strands its agents (RxR's predictor or
 
 The ending is read from the evaluation's predictions file: a last entry without `stop` is the cap (the engine cuts
 an episode off at the space's step limit without a STOP). For a STOP on a select space the candidate list of the
-last pose is rebuilt as the engine built it (the World's observation at that pose, the predictor's heatmap of it,
-`agents.candidates.build_candidates`, no augmentation: evaluation is greedy); on a low-level space every STOP is
-chosen. Nothing is re-run but that one candidate list per failed STOP, and (select spaces) the list at every
+last pose is rebuilt as the engine built it (the World's observation at that pose, the predictor's heatmap of it by
+`training.engine._heatmaps`, `agents.candidates.build_candidates`, no augmentation: evaluation is greedy); on a
+low-level space every STOP is chosen. Nothing is re-run but that one candidate list per failed STOP, and (select spaces) the list at every
 episode's start pose: how many candidates the agent is offered before its first move, and how often none.
 """
 
@@ -23,24 +23,13 @@ CAP, EMPTY, CHOSEN = "decision cap", "no candidate", "chosen STOP"
 ENDINGS = (CAP, EMPTY, CHOSEN)
 SUCCESS = 0.5  # per-episode `success` above this is a success
 START_MEAN, START_NONE = "start candidates", "start without candidate %"  # select spaces: at the episodes' start poses
-
-
 BATCH = 64  # poses whose heatmaps are computed in one predictor pass
-
-
-def _heatmaps(predictor: Any, obs: Sequence[Any]) -> list[np.ndarray | None]:
-    """The predictor's heatmaps of panoramas in one pass, by the route the engine takes (memoized when the World
-    memoizes); Nones without a predictor."""
-    if predictor is None:
-        return [None] * len(obs)
-    if hasattr(predictor, "heatmaps_of"):
-        return list(predictor.heatmaps_of([{"rgb": o.rgb, "depth": o.depth} for o in obs]))
-    return list(predictor.heatmaps({"rgb": np.stack([o.rgb for o in obs]), "depth": np.stack([o.depth for o in obs])}))
 
 
 def candidates_at_poses(world: Any, space: Any, poses: Sequence[tuple[str, Sequence[float], float]], predictor: Any = None) -> list[int]:
     """Number of non-STOP candidates the engine offers at each (scene id, position, heading) (select spaces)."""
     from vlnrepro.agents.candidates import build_candidates
+    from vlnrepro.training.engine import _heatmaps  # the engine's own batched (memoized) heatmap route, not a twin of it
 
     out: list[int] = []
     for i in range(0, len(poses), BATCH):
@@ -50,7 +39,7 @@ def candidates_at_poses(world: Any, space: Any, poses: Sequence[tuple[str, Seque
             env.teleport(np.asarray(position, np.float64), float(heading))
             obs.append(world.observe(scene_id, env))
             envs.append((scene_id, env))
-        for (scene_id, env), o, hm in zip(envs, obs, _heatmaps(predictor, obs)):
+        for (scene_id, env), o, hm in zip(envs, obs, _heatmaps(space, obs, predictor)):
             cands = build_candidates(space, o, graph=world.graph(scene_id, space.graph), navmesh=env.navmesh,
                                      predictor=predictor, heatmap=hm, training=False)
             out.append(cands.k)
