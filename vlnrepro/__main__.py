@@ -100,6 +100,33 @@ def _add_export_predictor(sub: argparse._SubParsersAction) -> None:
     ep.add_argument("--seed", type=int, default=None, help="default: the profile's seed")
 
 
+def _add_runs(sub: argparse._SubParsersAction) -> None:
+    """The `runs` sub-command's arguments."""
+    rn = sub.add_parser("runs", help="where the agent grid stands: every trained run of the agent tables, done / in training / "
+                                     "not started, with its epochs, epoch time and evaluated splits (vlnrepro.experiments.grid)")
+    rn.add_argument("--profile", default="full", choices=PROFILES)
+    rn.add_argument("--ready", metavar="NOTEBOOK", default="",
+                    help="instead, print the JSON list of the notebook's row ids that need no training (for --param rows=...)")
+    rn.add_argument("--seed", type=int, default=0)
+
+
+def _runs(args: argparse.Namespace) -> int:
+    """Print the grid's status table, or one notebook's ready rows as JSON."""
+    from vlnrepro.config import load_profile
+    from vlnrepro.experiments import grid
+
+    runs_dir = Path("results") / args.profile / "runs"
+    if args.ready:
+        rc, rows = _guarded("runs", lambda: grid.ready_rows(args.ready, runs_dir, args.seed))
+        if rows is not None:
+            print(json.dumps(rows))
+        return rc
+    rc, runs = _guarded("runs", lambda: grid.grid_status(runs_dir, load_profile(args.profile).training.epochs, seed=args.seed))
+    if runs is not None:
+        print(grid.status_markdown(runs))
+    return rc
+
+
 def _export_predictor(args: argparse.Namespace) -> int:
     """Train (or load from the run cache) the agents' predictor and export it; print where."""
     from vlnrepro.config import load_profile
@@ -264,6 +291,7 @@ def main(argv: list[str] | None = None) -> int:
     _add_export(sub)
     _add_compare(sub)
     _add_export_predictor(sub)
+    _add_runs(sub)
     from vlnrepro.training.cli import add_build_lattices, add_inference, add_train
 
     add_train(sub)
@@ -272,7 +300,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     return {"reproduce": _reproduce, "evaluate": _evaluate, "train": _train, "inference": _inference,
             "export-benchmark": _export_benchmark, "compare": _compare,
-            "export-predictor": _export_predictor, "build-lattices": _build_lattices}[args.command](args)
+            "export-predictor": _export_predictor, "runs": _runs, "build-lattices": _build_lattices}[args.command](args)
 
 
 if __name__ == "__main__":

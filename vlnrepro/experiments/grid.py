@@ -1,0 +1,131 @@
+"""Where the agent grid stands: every trained run of every agent table, done / in training / not started.
+
+The agent tables share their runs (Table 4's rows are Table 5's, Table 6's no-sliding rows are Table A2's...), and a
+profile's runs take hours each on 2 cores, so the grid is trained in parts. `grid_status` reads the run folders
+(`spec.json`, `train_log.csv`, `result.json`, `best.pt`, `evaluations.json`) and says for each run which table rows
+it feeds, how far its training is, what its epochs cost, and which splits are evaluated; `ready_rows` gives the rows
+of one notebook that can be regenerated without training (its controls, and trained rows whose run has finished),
+for the notebooks' `rows` parameter. Nothing here trains or evaluates.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Mapping, Sequence
+
+from vlnrepro.experiments import comparison_tables as ct
+from vlnrepro.experiments import r2r_tables as rt
+from vlnrepro.experiments import table4 as t4
+from vlnrepro.experiments.agent_tables import Row
+from vlnrepro.io_utils import DataError, read_json
+
+DONE, TRAINING, NOT_STARTED = "done", "training", "not started"
+
+
+def table_rows() -> dict[str, tuple[Row, ...]]:
+    """{notebook stem: its rows, controls included} of every agent table."""
+    return {rt.TABLE1_NOTEBOOK: rt.TABLE1_ROWS + rt.TABLE1_CONTROLS,
+            rt.TABLE2_NOTEBOOK: rt.TABLE2_ROWS + rt.TABLE2_CONTROLS,
+            t4.NOTEBOOK: t4.ALL_ROWS,
+            ct.TABLE5_NOTEBOOK: ct.TABLE5_ROWS,
+            ct.TABLE6_NOTEBOOK: ct.TABLE6_ROWS + ct.TABLE6_CONTROLS,
+            rt.TABLEA1_NOTEBOOK: rt.TABLEA1_ROWS,
+            ct.TABLEA2_NOTEBOOK: ct.TABLEA2_ROWS + ct.TABLEA2_CONTROLS}
+
+
+def table_label(stem: str) -> str:
+    """The short name of an agent table notebook: '04' for 04_table4_..., 'A1' for tableA1_..."""
+    head = stem.split("_", 1)[0]
+    return head.removeprefix("table")
+
+
+@dataclass(frozen=True)
+class RunStatus:
+    """One trained run of the grid, read from its folder."""
+
+    run_id: str
+    rows: tuple[str, ...]  # "<table label>:<row id>" of every table row it feeds ('04:9', 'A2:CMA:slide')
+    state: str  # done | training | not started
+    epochs_done: int
+    epochs: int  # planned (spec.json; the profile's when the run has no folder yet)
+    seconds_per_epoch: float  # mean over its logged epochs (nan without one)
+    fastest_epoch: float  # its quickest logged epoch, seconds (an epoch beside other jobs takes up to ~4x longer; nan without one)
+    checkpoint: bool  # best.pt present (timing, trajectories and the walkthrough need it; not committed)
+    evaluated: tuple[str, ...]  # splits in evaluations.json
+
+    @property
+    def hours_left(self) -> float:
+        """Remaining training at the run's own mean epoch time (0 when done; nan when not started or unlogged)."""
+        if self.state == DONE:
+            return 0.0
+        return (self.epochs - self.epochs_done) * self.seconds_per_epoch / 3600.0
+
+
+def _epoch_seconds(log: Path) -> list[float]:
+    """The `seconds` column of a run's train_log.csv (empty when the file is absent)."""
+    if not log.exists():
+        return []
+    with log.open(newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    try:
+        return [float(r["seconds"]) for r in rows]
+    except (KeyError, TypeError, ValueError) as exc:
+        raise DataError(log, "seconds", f"missing or not a number ({exc})") from exc
+
+
+def run_status(runs_dir: Path, run_id: str, rows: Sequence[str], planned_epochs: int) -> RunStatus:
+    """The status of one run folder (absent folder: not started)."""
+    folder = Path(runs_dir) / run_id
+    result = read_json(folder / "result.json") if (folder / "result.json").exists() else {}
+    spec = read_json(folder / "spec.json") if (folder / "spec.json").exists() else {}
+    seconds = _epoch_seconds(folder / "train_log.csv")
+    done = bool(result.get("complete"))
+    state = DONE if done else TRAINING if (spec or seconds) else NOT_STARTED
+    evaluations = read_json(folder / "evaluations.json") if (folder / "evaluations.json").exists() else {}
+    return RunStatus(run_id=run_id, rows=tuple(rows), state=state,
+                     epochs_done=int(result.get("epochs_done", len(seconds))) if done else len(seconds),
+                     epochs=int(spec.get("epochs", planned_epochs)),
+                     seconds_per_epoch=sum(seconds) / len(seconds) if seconds else math.nan,
+                     fastest_epoch=min(seconds) if seconds else math.nan,
+                     checkpoint=(folder / "best.pt").exists(), evaluated=tuple(evaluations))
+
+
+def grid_status(runs_dir: Path, planned_epochs: int, tables: Mapping[str, Sequence[Row]] | None = None,
+                seed: int = 0) -> list[RunStatus]:
+    """Every trained run of the tables (default: all agent tables), once each, in table order."""
+    feeds: dict[str, list[str]] = {}
+    for stem, rows in (table_rows() if tables is None else tables).items():
+        for r in rows:
+            if r.trained:
+                feeds.setdefault(r.run_id(seed), []).append(f"{table_label(stem)}:{r.row}")
+    return [run_status(runs_dir, run_id, rows, planned_epochs) for run_id, rows in feeds.items()]
+
+
+def ready_rows(stem: str, runs_dir: Path, seed: int = 0) -> list[str]:
+    """Row ids of a notebook that need no training: its controls, and trained rows whose run has finished."""
+    tables = table_rows()
+    if stem not in tables:
+        raise ValueError(f"{stem!r} is not an agent table notebook (one of {', '.join(tables)})")
+    return [r.row for r in tables[stem]
+            if not r.trained or run_status(runs_dir, r.run_id(seed), (), 0).state == DONE]
+
+
+def status_markdown(runs: Sequence[RunStatus]) -> str:
+    """The grid as a markdown table, with a count per state and the training hours left of the runs in training."""
+    def fmt(x: float, spec: str) -> str:
+        return "" if math.isnan(x) else format(x, spec)
+
+    lines = ["| run | rows | state | epochs | s / epoch (mean, fastest) | h left (at the mean) | best.pt | evaluated |",
+             "|---|---|---|---|---|---|---|---|"]
+    for r in runs:
+        lines.append(f"| {r.run_id} | {', '.join(r.rows)} | {r.state} | {r.epochs_done} / {r.epochs} | "
+                     f"{fmt(r.seconds_per_epoch, '.0f')}{', ' + fmt(r.fastest_epoch, '.0f') if r.seconds_per_epoch == r.seconds_per_epoch else ''} | {fmt(r.hours_left, '.1f') if r.state != DONE else ''} | "
+                     f"{'yes' if r.checkpoint else 'no'} | {' '.join(r.evaluated)} |")
+    counts = {s: sum(r.state == s for r in runs) for s in (DONE, TRAINING, NOT_STARTED)}
+    left = sum(r.hours_left for r in runs if r.state == TRAINING and not math.isnan(r.hours_left))
+    lines += ["", f"{len(runs)} runs: " + ", ".join(f"{n} {s}" for s, n in counts.items())
+              + f"; about {left:.1f} h of training left in the runs in training (at their own epoch times)"]
+    return "\n".join(lines)
