@@ -93,3 +93,14 @@ def test_runs_command(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: p
     assert "| rxr-cma-predictor-aug-s0 | 06:cma, A2:CMA:noslide | done | 4 / 4 |" in out
     assert main(["runs", "--profile", "smoke", "--ready", "nope"]) == 2
     assert "not an agent table notebook" in capsys.readouterr().err
+
+
+def test_status_table_one_row_per_run(tmp_path: Path) -> None:
+    _done(tmp_path, "rxr-cma-predictor-aug-s0")
+    _training(tmp_path, "rxr-cma-lowlevel-s0", [360.0, 360.0])
+    table = grid.status_table(grid.grid_status(tmp_path, 18))
+    assert table.index.is_unique and table.loc["rxr-cma-predictor-aug-s0", "state"] == grid.DONE
+    assert table.loc["rxr-cma-lowlevel-s0", "hours_left"] == pytest.approx(16 * 360.0 / 3600.0)
+    assert math.isnan(table.loc["rxr-cma-predictor-aug-s0", "hours_left"])
+    assert table.loc["rxr-cma-predictor-aug-s0", "evaluated"] == "val_unseen test"
+    assert (table["state"] == grid.NOT_STARTED).sum() == len(table) - 2

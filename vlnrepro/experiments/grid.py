@@ -16,6 +16,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Mapping, Sequence
 
+import pandas as pd
+
 from vlnrepro.experiments import comparison_tables as ct
 from vlnrepro.experiments import r2r_tables as rt
 from vlnrepro.experiments import table4 as t4
@@ -111,6 +113,16 @@ def ready_rows(stem: str, runs_dir: Path, seed: int = 0) -> list[str]:
         raise ValueError(f"{stem!r} is not an agent table notebook (one of {', '.join(tables)})")
     return [r.row for r in tables[stem]
             if not r.trained or run_status(runs_dir, r.run_id(seed), (), 0).state == DONE]
+
+
+def status_table(runs: Sequence[RunStatus]) -> pd.DataFrame:
+    """The grid as a table, one row per run (index: run id); hours left is NaN for runs done or not started."""
+    rows = [{"run": r.run_id, "rows": " ".join(r.rows), "state": r.state, "epochs_done": r.epochs_done, "epochs": r.epochs,
+             "s_per_epoch": r.seconds_per_epoch, "fastest_epoch_s": r.fastest_epoch,
+             "hours_left": r.hours_left if r.state == TRAINING else math.nan,
+             "best_pt": r.checkpoint, "evaluated": " ".join(r.evaluated)} for r in runs]
+    return pd.DataFrame(rows, columns=["run", "rows", "state", "epochs_done", "epochs", "s_per_epoch", "fastest_epoch_s",
+                                       "hours_left", "best_pt", "evaluated"]).set_index("run")
 
 
 def status_markdown(runs: Sequence[RunStatus]) -> str:
