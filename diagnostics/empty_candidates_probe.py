@@ -26,6 +26,7 @@ from vlnrepro.agents.action_spaces import action_space, capped
 from vlnrepro.config import PROFILES, load_profile
 from vlnrepro.predictor.api import peak_to_candidate
 from vlnrepro.predictor.nms import NMSConfig, nms
+from vlnrepro.training.cli import cache_dir, runs_root
 from vlnrepro.training.trainer import action_cap, evaluate_tasks, load_trained_policy, tokens_kind
 from vlnrepro.training.world import World
 
@@ -62,11 +63,10 @@ def main() -> None:
     if args.fallback:
         candidates.predicted_waypoints = with_fallback(counts)
     profile = load_profile(args.profile)
-    root = Path("results") / profile.name
-    world = World(profile, root / "cache", 0, args.dataset, None)
+    world = World(profile, cache_dir(profile.name), 0, args.dataset, None)
     policy, kind, tokens = None, "oracle", "words"
     if args.agent != "oracle":
-        spec, policy = load_trained_policy(root / "runs" / f"{args.dataset}-{args.agent}-predictor-aug-s0", world)
+        spec, policy = load_trained_policy(runs_root(profile.name) / f"{args.dataset}-{args.agent}-predictor-aug-s0", world)
         kind, tokens = "network", tokens_kind(spec.agent)
     space = capped(action_space("predictor"), action_cap(profile))
     if args.cap:

@@ -22,6 +22,7 @@ import torch
 
 from vlnrepro.agents.action_spaces import action_space, capped
 from vlnrepro.config import PROFILES, load_profile
+from vlnrepro.training.cli import cache_dir
 from vlnrepro.training.engine import BatchConfig, run_batch
 from vlnrepro.training.trainer import build_run_policy, run_spec, tokens_kind
 from vlnrepro.training.world import World
@@ -53,7 +54,7 @@ def main() -> None:
 
     profile = load_profile(args.profile)
     spec = run_spec(profile, args.dataset, args.agent, args.actions, seed=args.seed)
-    world = World(profile, Path("results") / profile.name / "cache", 0, spec.dataset, spec.observations, spec.sliding)
+    world = World(profile, cache_dir(profile.name), 0, spec.dataset, spec.observations, spec.sliding)
     space = capped(action_space(spec.actions), spec.max_actions)
     policy = build_run_policy(spec, world).train()
     predictor = world.predictor() if space.needs_predictor else None

@@ -114,8 +114,9 @@ def _runs(args: argparse.Namespace) -> int:
     """Print the grid's status table, or one notebook's ready rows as JSON."""
     from vlnrepro.config import load_profile
     from vlnrepro.experiments import grid
+    from vlnrepro.training.cli import runs_root
 
-    runs_dir = Path("results") / args.profile / "runs"
+    runs_dir = runs_root(args.profile)
     if args.ready:
         rc, rows = _guarded("runs", lambda: grid.ready_rows(args.ready, runs_dir, args.seed))
         if rows is not None:

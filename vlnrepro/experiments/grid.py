@@ -78,15 +78,19 @@ def _epoch_seconds(log: Path) -> list[float]:
         raise DataError(log, "seconds", f"missing or not a number ({exc})") from exc
 
 
+def _json_or_empty(path: Path) -> dict:
+    """A run folder's JSON file, {} when it is not written (yet)."""
+    return read_json(path) if path.exists() else {}
+
+
 def run_status(runs_dir: Path, run_id: str, rows: Sequence[str], planned_epochs: int) -> RunStatus:
     """The status of one run folder (absent folder: not started)."""
     folder = Path(runs_dir) / run_id
-    result = read_json(folder / "result.json") if (folder / "result.json").exists() else {}
-    spec = read_json(folder / "spec.json") if (folder / "spec.json").exists() else {}
+    result, spec = _json_or_empty(folder / "result.json"), _json_or_empty(folder / "spec.json")
     seconds = _epoch_seconds(folder / "train_log.csv")
     done = bool(result.get("complete"))
     state = DONE if done else TRAINING if (spec or seconds) else NOT_STARTED
-    evaluations = read_json(folder / "evaluations.json") if (folder / "evaluations.json").exists() else {}
+    evaluations = _json_or_empty(folder / "evaluations.json")
     return RunStatus(run_id=run_id, rows=tuple(rows), state=state,
                      epochs_done=int(result.get("epochs_done", len(seconds))) if done else len(seconds),
                      epochs=int(spec.get("epochs", planned_epochs)),
@@ -134,7 +138,8 @@ def status_markdown(runs: Sequence[RunStatus]) -> str:
              "|---|---|---|---|---|---|---|---|"]
     for r in runs:
         lines.append(f"| {r.run_id} | {', '.join(r.rows)} | {r.state} | {r.epochs_done} / {r.epochs} | "
-                     f"{fmt(r.seconds_per_epoch, '.0f')}{', ' + fmt(r.fastest_epoch, '.0f') if r.seconds_per_epoch == r.seconds_per_epoch else ''} | {fmt(r.hours_left, '.1f') if r.state != DONE else ''} | "
+                     f"{fmt(r.seconds_per_epoch, '.0f')}{'' if math.isnan(r.fastest_epoch) else ', ' + fmt(r.fastest_epoch, '.0f')} | "
+                     f"{fmt(r.hours_left, '.1f') if r.state != DONE else ''} | "
                      f"{'yes' if r.checkpoint else 'no'} | {' '.join(r.evaluated)} |")
     counts = {s: sum(r.state == s for r in runs) for s in (DONE, TRAINING, NOT_STARTED)}
     left = sum(r.hours_left for r in runs if r.state == TRAINING and not math.isnan(r.hours_left))
