@@ -6,7 +6,18 @@ prints the process's resident memory before and its peak after each batch. Nothi
 not touched. `--ratio 0` lets the untrained policy act on its own, so its episodes run toward the action cap: the
 worst case of late epochs, when the ratio has decayed.
 
+`--checkpoint` measures re-key item 8 before it is made: the policy's per-decision step (`_step`) is patched, in this
+process only, to run under `torch.utils.checkpoint` (non-reentrant, RNG state saved and restored), so that backward
+recomputes each decision's activations instead of keeping them. `--compare` runs every batch twice from the same
+weights and random states, plain and checkpointed, and prints the loss and the largest gradient difference between
+the two (peak memory is one number per process, so compare the two modes' memory with two runs of the probe).
+`--no-stop` (low-level spaces) pushes the STOP logit down by 30 so that the episodes run to the action cap: the
+batch that the OOM killer met, measured directly.
+
     python diagnostics/training_memory_probe.py --agent vlnbert --actions lowlevel --ratio 0.75 --batches 2
+    python diagnostics/training_memory_probe.py --agent vlnbert --actions lowlevel --ratio 0.75 --batches 2 --checkpoint
+    python diagnostics/training_memory_probe.py --agent vlnbert --actions lowlevel --ratio 0.75 --compare
+    python diagnostics/training_memory_probe.py --agent vlnbert --actions lowlevel --ratio 0 --no-stop --checkpoint
 """
 
 from __future__ import annotations
@@ -19,8 +30,10 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from torch.utils.checkpoint import checkpoint
 
 from vlnrepro.agents.action_spaces import action_space, capped
+from vlnrepro.agents.types import LOWLEVEL
 from vlnrepro.config import PROFILES, load_profile
 from vlnrepro.training.cli import cache_dir
 from vlnrepro.training.engine import BatchConfig, run_batch
@@ -39,6 +52,37 @@ def peak_gib() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
 
 
+def checkpointed(step):
+    """A policy `_step` that runs under activation checkpointing whenever autograd records (training)."""
+    def run(self, *args):
+        """Checkpointed call of the wrapped step (plain under no_grad)."""
+        if not torch.is_grad_enabled():
+            return step(self, *args)
+        return checkpoint(step, self, *args, use_reentrant=False, preserve_rng_state=True)
+    return run
+
+
+def patch_checkpointing(policy: torch.nn.Module) -> None:
+    """Route this policy's per-decision step through `checkpointed` (this instance only)."""
+    policy._step = checkpointed(type(policy)._step).__get__(policy)  # type: ignore[method-assign]
+
+
+def patch_no_stop(policy: torch.nn.Module) -> None:
+    """Make this low-level policy's STOP (column 0) 30 logits less likely, so that its episodes run to the cap."""
+    act = policy.act
+
+    def run(*args):
+        """The wrapped act with the STOP column lowered."""
+        logits, state, extras = act(*args)
+        return torch.cat([logits[:, :1] - 30.0, logits[:, 1:]], dim=1), state, extras
+    policy.act = run  # type: ignore[method-assign]
+
+
+def gradients(policy: torch.nn.Module) -> dict[str, torch.Tensor]:
+    """Copies of the policy's parameter gradients (parameters without one are left out)."""
+    return {n: p.grad.detach().clone() for n, p in policy.named_parameters() if p.grad is not None}
+
+
 def main() -> None:
     """Parse the arguments, run the batches, print one JSON line per batch."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -50,7 +94,12 @@ def main() -> None:
     ap.add_argument("--batches", type=int, default=1)
     ap.add_argument("--ratio", type=float, default=0.75, help="teacher-forcing ratio (epoch 0: 0.75)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--checkpoint", action="store_true", help="activation checkpointing of the per-decision step")
+    ap.add_argument("--no-stop", action="store_true", help="low-level: lower STOP so that episodes run to the action cap")
+    ap.add_argument("--compare", action="store_true", help="each batch plain and checkpointed: loss and gradient difference")
     args = ap.parse_args()
+    if args.checkpoint and args.compare:
+        ap.error("--compare runs both modes itself; leave out --checkpoint")
 
     profile = load_profile(args.profile)
     spec = run_spec(profile, args.dataset, args.agent, args.actions, seed=args.seed)
@@ -62,19 +111,55 @@ def main() -> None:
     order = np.random.default_rng([args.seed, 7]).permutation(len(tasks))
     roll = np.random.default_rng([args.seed, 7, 1])
     torch.manual_seed(args.seed)
+    if args.checkpoint:
+        patch_checkpointing(policy)
+    if args.no_stop:
+        if space.kind != LOWLEVEL:
+            ap.error("--no-stop needs a low-level action space")
+        patch_no_stop(policy)
     for b in range(args.batches):
         batch = [tasks[i] for i in order[b * args.episodes:(b + 1) * args.episodes]]
+        if args.compare:
+            print(json.dumps({"run": spec.run_id, "batch": b, **compare_modes(batch, space, world, spec, args.ratio, roll, policy, predictor)}), flush=True)
+            continue
         before, t0 = rss_gib(), time.perf_counter()
         loss, outcomes = run_batch(batch, space, world, BatchConfig("network", True, args.ratio, spec.dataset), roll, policy, predictor)
         if loss is not None:
             loss.backward()
         policy.zero_grad(set_to_none=True)
-        print(json.dumps({"run": spec.run_id, "batch": b, "episodes": len(batch), "ratio": args.ratio,
+        print(json.dumps({"run": spec.run_id, "batch": b, "episodes": len(batch), "ratio": args.ratio, "checkpoint": args.checkpoint, "no_stop": args.no_stop,
                           "decisions": int(sum(o.stats["decisions"] for o in outcomes)),
                           "longest": int(max(o.stats["decisions"] for o in outcomes)),
                           "rss_before_gib": round(before, 2), "peak_gib": round(peak_gib(), 2),
                           "seconds": round(time.perf_counter() - t0, 1)}), flush=True)
 
+
+def compare_modes(batch, space, world, spec, ratio: float, roll: np.random.Generator, policy, predictor) -> dict:
+    """One batch plain, then again checkpointed from the same weights and random states: loss, gradients, seconds."""
+    weights = {k: v.clone() for k, v in policy.state_dict().items()}
+    roll_state, torch_state = roll.bit_generator.state, torch.get_rng_state()
+    out: dict = {"episodes": len(batch), "ratio": ratio}
+    grads = {}
+    for mode in ("plain", "checkpoint"):
+        policy.load_state_dict(weights)
+        roll.bit_generator.state = roll_state
+        torch.set_rng_state(torch_state)
+        if mode == "checkpoint":
+            patch_checkpointing(policy)
+        t0 = time.perf_counter()
+        loss, outcomes = run_batch(batch, space, world, BatchConfig("network", True, ratio, spec.dataset), roll, policy, predictor)
+        loss.backward()
+        out[f"{mode}_seconds"] = round(time.perf_counter() - t0, 1)
+        out[f"{mode}_loss"] = float(loss.detach())
+        out[f"{mode}_decisions"] = int(sum(o.stats["decisions"] for o in outcomes))
+        grads[mode] = gradients(policy)
+        policy.zero_grad(set_to_none=True)
+    del policy._step  # back to the class's plain step for the next batch
+    plain, ckpt = grads["plain"], grads["checkpoint"]
+    out["same_parameters_with_grad"] = sorted(plain) == sorted(ckpt)
+    out["max_abs_grad_diff"] = max(float((plain[n] - ckpt[n]).abs().max()) for n in plain)
+    out["max_abs_grad"] = max(float(g.abs().max()) for g in plain.values())
+    return out
 
 if __name__ == "__main__":
     main()

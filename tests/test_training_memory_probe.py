@@ -1,0 +1,97 @@
+"""The checkpointing patch of diagnostics/training_memory_probe.py: same loss and gradients, one policy instance only."""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib.util
+from pathlib import Path
+
+import torch
+import torch.nn.functional as F
+
+from vlnrepro.agents.networks import PolicyConfig, build_policy
+from vlnrepro.agents.types import LOWLEVEL, N_VIEWS
+
+PROBE = Path(__file__).resolve().parents[1] / "diagnostics" / "training_memory_probe.py"
+CFG = PolicyConfig(vocab_size=30, rgb_dim=6, depth_dim=4, modality_dim=8, word_embedding_dim=8, hidden_dim=16,
+                   action_dim=8, dropout=0.3)  # dropout on: the recomputation must replay the same masks
+B, L, T = 3, 7, 4
+
+
+def _probe():
+    spec = importlib.util.spec_from_file_location("training_memory_probe", PROBE)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _unroll_loss(policy, seed: int) -> torch.Tensor:
+    """T decisions of a fixed random batch, state carried, cross-entropy summed (dropout draws from `seed`)."""
+    g = torch.Generator().manual_seed(1)
+    tokens = torch.randint(1000, 2000, (B, L), generator=g)
+    mask = torch.ones(B, L, dtype=torch.bool)
+    torch.manual_seed(seed)
+    ctx = policy.encode_instruction(tokens, mask)
+    state, prev = policy.initial_state(B), torch.zeros(B, dtype=torch.long)
+    loss = torch.zeros(())
+    for _ in range(T):
+        views = torch.rand(B, N_VIEWS, CFG.view_dim, generator=g)
+        logits, state = policy.act(ctx, state, views, None, None, prev, torch.ones(B, dtype=torch.bool))[:2]
+        target = torch.randint(0, logits.shape[1], (B,), generator=g)
+        loss = loss + F.cross_entropy(logits, target)
+        prev = target
+    return loss
+
+
+def _grads(policy) -> dict[str, torch.Tensor]:
+    return {n: p.grad.clone() for n, p in policy.named_parameters() if p.grad is not None}
+
+
+def test_checkpointed_step_gives_the_same_loss_and_gradients() -> None:
+    probe = _probe()
+    torch.manual_seed(0)
+    plain = build_policy("vlnbert", LOWLEVEL, CFG).train()
+    ckpt = build_policy("vlnbert", LOWLEVEL, CFG).train()
+    ckpt.load_state_dict(plain.state_dict())
+    probe.patch_checkpointing(ckpt)
+    assert "_step" in vars(ckpt) and "_step" not in vars(plain)  # the instance is patched, not the class
+    a, b = _unroll_loss(plain, seed=5), _unroll_loss(ckpt, seed=5)
+    a.backward()
+    b.backward()
+    assert torch.equal(a.detach(), b.detach())
+    ga, gb = _grads(plain), _grads(ckpt)
+    assert sorted(ga) == sorted(gb) and ga
+    for name in ga:
+        torch.testing.assert_close(ga[name], gb[name], rtol=0, atol=1e-6, msg=name)
+    c = _unroll_loss(plain, seed=6)  # another dropout draw does change the loss: the check above can fail
+    assert not torch.equal(a.detach(), c.detach())
+
+
+def test_no_grad_calls_skip_checkpointing(monkeypatch) -> None:
+    probe = _probe()
+    calls = []
+    monkeypatch.setattr(probe, "checkpoint", lambda *a, **k: calls.append(1))
+    torch.manual_seed(0)
+    policy = build_policy("vlnbert", LOWLEVEL, dataclasses.replace(CFG, dropout=0.0)).eval()
+    probe.patch_checkpointing(policy)
+    with torch.no_grad():
+        _unroll_loss(policy, seed=0)
+    assert calls == []
+
+
+def test_no_stop_lowers_only_the_stop_column() -> None:
+    probe = _probe()
+    torch.manual_seed(0)
+    policy = build_policy("vlnbert", LOWLEVEL, dataclasses.replace(CFG, dropout=0.0)).eval()
+    g = torch.Generator().manual_seed(2)
+    tokens, mask = torch.randint(1000, 2000, (B, L), generator=g), torch.ones(B, L, dtype=torch.bool)
+    views = torch.rand(B, N_VIEWS, CFG.view_dim, generator=g)
+    args = (policy.encode_instruction(tokens, mask), policy.initial_state(B), views, None, None,
+            torch.zeros(B, dtype=torch.long), torch.ones(B, dtype=torch.bool))
+    with torch.no_grad():
+        before = policy.act(*args)[0]
+        probe.patch_no_stop(policy)
+        after = policy.act(*args)[0]
+    torch.testing.assert_close(after[:, 0], before[:, 0] - 30.0)
+    torch.testing.assert_close(after[:, 1:], before[:, 1:])
+    assert (after.argmax(dim=1) != 0).all()
