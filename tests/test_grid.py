@@ -50,6 +50,22 @@ def test_states_epochs_and_hours_left(tmp_path: Path) -> None:
     assert math.isnan(none.hours_left) and math.isnan(none.seconds_per_epoch)
 
 
+def test_a_logged_run_without_last_pt_is_interrupted_and_starts_again(tmp_path: Path) -> None:
+    _training(tmp_path, "rxr-cma-predictor-aug-sliding-s0", [100.0, 300.0])
+    (tmp_path / "rxr-cma-predictor-aug-sliding-s0" / "last.pt").unlink()  # its machine is gone
+    lost = grid.run_status(tmp_path, "rxr-cma-predictor-aug-sliding-s0", ("A2:CMA:slide",), 18)
+    assert (lost.state, lost.epochs_done) == (grid.INTERRUPTED, 2)
+    assert lost.hours_left == pytest.approx(18 * 200.0 / 3600.0)  # every epoch again, not the 16 left
+    started = tmp_path / "rxr-vlnbert-predictor-aug-s0"  # spec.json written, epoch 0 running: no log, no last.pt yet
+    started.mkdir()
+    (started / "spec.json").write_text(json.dumps({"epochs": 18}))
+    assert grid.run_status(tmp_path, started.name, (), 18).state == grid.TRAINING
+    assert "A2:CMA:slide" not in grid.ready_rows(ct.TABLEA2_NOTEBOOK, tmp_path)
+    text = grid.status_markdown([lost])
+    assert "| interrupted |" in text and "1 runs: 0 done, 0 training, 1 interrupted, 0 not started" in text
+    assert "about 1.0 h of training left" in text
+
+
 def test_grid_lists_every_trained_run_once_with_the_rows_it_feeds(tmp_path: Path) -> None:
     runs = grid.grid_status(tmp_path, 18)
     ids = [r.run_id for r in runs]
@@ -61,7 +77,7 @@ def test_grid_lists_every_trained_run_once_with_the_rows_it_feeds(tmp_path: Path
     assert feeds["rxr-cma-predictor-aug-sliding-s0"] == ("A2:CMA:slide",)
     assert all(r.state == grid.NOT_STARTED for r in runs)
     text = grid.status_markdown(runs)
-    assert f"{len(runs)} runs: 0 done, 0 training, {len(runs)} not started" in text
+    assert f"{len(runs)} runs: 0 done, 0 training, 0 interrupted, {len(runs)} not started" in text
 
 
 def test_ready_rows_are_controls_and_finished_runs(tmp_path: Path) -> None:

@@ -103,6 +103,7 @@ def _add_export_predictor(sub: argparse._SubParsersAction) -> None:
 def _add_runs(sub: argparse._SubParsersAction) -> None:
     """The `runs` sub-command's arguments."""
     rn = sub.add_parser("runs", help="where the agent grid stands: every trained run of the agent tables, done / in training / "
+                                     "interrupted (no last.pt here) / "
                                      "not started, with its epochs, epoch time and evaluated splits (vlnrepro.experiments.grid)")
     rn.add_argument("--profile", default="full", choices=PROFILES)
     rn.add_argument("--ready", metavar="NOTEBOOK", default="",

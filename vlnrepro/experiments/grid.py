@@ -1,4 +1,4 @@
-"""Where the agent grid stands: every trained run of every agent table, done / in training / not started.
+"""Where the agent grid stands: every trained run of every agent table, done / in training / interrupted / not started.
 
 The agent tables share their runs (Table 4's rows are Table 5's, Table 6's no-sliding rows are Table A2's...), and a
 profile's runs take hours each on 2 cores, so the grid is trained in parts. `grid_status` reads the run folders
@@ -6,6 +6,10 @@ profile's runs take hours each on 2 cores, so the grid is trained in parts. `gri
 it feeds, how far its training is, what its epochs cost, and which splits are evaluated; `ready_rows` gives the rows
 of one notebook that can be regenerated without training (its controls, and trained rows whose run has finished),
 for the notebooks' `rows` parameter. Nothing here trains or evaluates.
+
+A run whose train_log.csv has epochs but whose `last.pt` is not in the folder is "interrupted": the trainer writes
+`last.pt` before the log at the end of every epoch, so its checkpoint was lost (checkpoints are not committed, and a
+machine's go with it) and `train` starts it again from epoch 0.
 """
 
 from __future__ import annotations
@@ -24,7 +28,8 @@ from vlnrepro.experiments import table4 as t4
 from vlnrepro.experiments.agent_tables import Row
 from vlnrepro.io_utils import DataError, read_json
 
-DONE, TRAINING, NOT_STARTED = "done", "training", "not started"
+DONE, TRAINING, INTERRUPTED, NOT_STARTED = "done", "training", "interrupted", "not started"
+STATES = (DONE, TRAINING, INTERRUPTED, NOT_STARTED)
 
 
 def table_rows() -> dict[str, tuple[Row, ...]]:
@@ -50,7 +55,7 @@ class RunStatus:
 
     run_id: str
     rows: tuple[str, ...]  # "<table label>:<row id>" of every table row it feeds ('04:9', 'A2:CMA:slide')
-    state: str  # done | training | not started
+    state: str  # done | training | interrupted | not started
     epochs_done: int
     epochs: int  # planned (spec.json; the profile's when the run has no folder yet)
     seconds_per_epoch: float  # mean over its logged epochs (nan without one)
@@ -60,10 +65,12 @@ class RunStatus:
 
     @property
     def hours_left(self) -> float:
-        """Remaining training at the run's own mean epoch time (0 when done; nan when not started or unlogged)."""
+        """Remaining training at the run's own mean epoch time (0 when done; every epoch when interrupted; nan when
+        not started or unlogged)."""
         if self.state == DONE:
             return 0.0
-        return (self.epochs - self.epochs_done) * self.seconds_per_epoch / 3600.0
+        left = self.epochs if self.state == INTERRUPTED else self.epochs - self.epochs_done
+        return left * self.seconds_per_epoch / 3600.0
 
 
 def _epoch_seconds(log: Path) -> list[float]:
@@ -84,12 +91,13 @@ def _json_or_empty(path: Path) -> dict:
 
 
 def run_status(runs_dir: Path, run_id: str, rows: Sequence[str], planned_epochs: int) -> RunStatus:
-    """The status of one run folder (absent folder: not started)."""
+    """The status of one run folder (absent folder: not started; logged epochs without last.pt: interrupted)."""
     folder = Path(runs_dir) / run_id
     result, spec = _json_or_empty(folder / "result.json"), _json_or_empty(folder / "spec.json")
     seconds = _epoch_seconds(folder / "train_log.csv")
     done = bool(result.get("complete"))
-    state = DONE if done else TRAINING if (spec or seconds) else NOT_STARTED
+    lost = bool(seconds) and not (folder / "last.pt").exists()
+    state = DONE if done else INTERRUPTED if lost else TRAINING if (spec or seconds) else NOT_STARTED
     evaluations = _json_or_empty(folder / "evaluations.json")
     return RunStatus(run_id=run_id, rows=tuple(rows), state=state,
                      epochs_done=int(result.get("epochs_done", len(seconds))) if done else len(seconds),
@@ -123,14 +131,15 @@ def status_table(runs: Sequence[RunStatus]) -> pd.DataFrame:
     """The grid as a table, one row per run (index: run id); hours left is NaN for runs done or not started."""
     rows = [{"run": r.run_id, "rows": " ".join(r.rows), "state": r.state, "epochs_done": r.epochs_done, "epochs": r.epochs,
              "s_per_epoch": r.seconds_per_epoch, "fastest_epoch_s": r.fastest_epoch,
-             "hours_left": r.hours_left if r.state == TRAINING else math.nan,
+             "hours_left": r.hours_left if r.state in (TRAINING, INTERRUPTED) else math.nan,
              "best_pt": r.checkpoint, "evaluated": " ".join(r.evaluated)} for r in runs]
     return pd.DataFrame(rows, columns=["run", "rows", "state", "epochs_done", "epochs", "s_per_epoch", "fastest_epoch_s",
                                        "hours_left", "best_pt", "evaluated"]).set_index("run")
 
 
 def status_markdown(runs: Sequence[RunStatus]) -> str:
-    """The grid as a markdown table, with a count per state and the training hours left of the runs in training."""
+    """The grid as a markdown table, with a count per state and the training hours left of the runs in training
+    (interrupted runs: all their epochs, since they start again)."""
     def fmt(x: float, spec: str) -> str:
         return "" if math.isnan(x) else format(x, spec)
 
@@ -141,8 +150,9 @@ def status_markdown(runs: Sequence[RunStatus]) -> str:
                      f"{fmt(r.seconds_per_epoch, '.0f')}{'' if math.isnan(r.fastest_epoch) else ', ' + fmt(r.fastest_epoch, '.0f')} | "
                      f"{fmt(r.hours_left, '.1f') if r.state != DONE else ''} | "
                      f"{'yes' if r.checkpoint else 'no'} | {' '.join(r.evaluated)} |")
-    counts = {s: sum(r.state == s for r in runs) for s in (DONE, TRAINING, NOT_STARTED)}
-    left = sum(r.hours_left for r in runs if r.state == TRAINING and not math.isnan(r.hours_left))
+    counts = {s: sum(r.state == s for r in runs) for s in STATES}
+    left = sum(r.hours_left for r in runs if r.state in (TRAINING, INTERRUPTED) and not math.isnan(r.hours_left))
     lines += ["", f"{len(runs)} runs: " + ", ".join(f"{n} {s}" for s, n in counts.items())
-              + f"; about {left:.1f} h of training left in the runs in training (at their own epoch times)"]
+              + f"; about {left:.1f} h of training left in the runs in training or interrupted (at their own epoch times;"
+              " an interrupted run has lost its last.pt and starts again from epoch 0)"]
     return "\n".join(lines)
