@@ -2,6 +2,7 @@
 the RxR leaderboard file and the pipelines' assembly (with a stand-in runner; no training)."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -204,6 +205,11 @@ class _FakeRunner:
 
     def __init__(self, profile, results_dir, seed=0, progress=True):
         self.timings = {}
+        self.profile = load_profile(profile) if isinstance(profile, str) else profile
+        self.results_dir = results_dir
+
+    def run_dir(self, row):
+        return Path(self.results_dir) / "runs" / row.run_id(0)  # no evaluations.json there: no exports recorded
 
     def train(self, row):
         _FakeRunner.calls.append(("train", row.run_id(0)))
@@ -281,6 +287,30 @@ def test_table6_and_a2_pipelines_run_every_rxr_row(monkeypatch):
     part = ct.tableA2("smoke", "unused", rows=["CMA:noslide", "CMA:slide"])
     assert {c[1] for c in _FakeRunner.calls} == {"rxr-cma-predictor-aug-s0", "rxr-cma-predictor-aug-sliding-s0"}
     assert not part.claims and part.not_run[0].startswith("A2.slide")
+
+
+def test_a2_slide_says_when_its_rows_used_different_predictor_exports(tmp_path):
+    runner = ct.AgentRunner(load_profile("smoke"), tmp_path, 0, False)
+    rows = {r.row: r for r in ct.TABLEA2_ROWS}
+    for row, digest in (("CMA:noslide", "a2dbd8f0810d1ede"), ("CMA:slide", "708e479270e7c894"),
+                        ("VLN-BERT:noslide", "a2dbd8f0810d1ede"), ("VLN-BERT:slide", "a2dbd8f0810d1ede")):
+        folder = runner.run_dir(rows[row])
+        folder.mkdir(parents=True)
+        (folder / "evaluations.json").write_text(json.dumps({"val_unseen": {"key": "k", "predictor_weights": digest},
+                                                             "test": {"key": "k", "predictor_weights": "ffff"}}))
+    exports = ct.predictor_exports(runner, list(rows.values()), "val_unseen")
+    assert exports == {"CMA:noslide": "a2dbd8f0810d1ede", "CMA:slide": "708e479270e7c894",
+                       "VLN-BERT:noslide": "a2dbd8f0810d1ede", "VLN-BERT:slide": "a2dbd8f0810d1ede"}
+    assert ct.predictor_exports(runner, [ct.TABLEA2_CONTROLS[0]], "val_unseen") == {}  # no evaluations.json: nothing
+    base, win, _ = _win_tie()
+    claims, _ = ct.tableA2_claims({"CMA:noslide": _stats(base), "CMA:slide": _stats(win),
+                                   "VLN-BERT:noslide": _stats(base), "VLN-BERT:slide": _stats(win)})
+    noted = ct.note_mixed_exports(claims, exports, ct.A2_PAIRS)
+    assert noted[0].verdict() == claims[0].verdict() == "held"  # the verdict is left as computed
+    assert noted[0].detail.startswith(claims[0].detail) and "CMA:slide 708e479270e7c894 vs CMA:noslide a2dbd8f0810d1ede" in noted[0].detail
+    assert "VLN-BERT" not in noted[0].detail[len(claims[0].detail):]  # that pair shares its export
+    same = {r: "a2dbd8f0810d1ede" for r in exports}
+    assert ct.note_mixed_exports(claims, same, ct.A2_PAIRS) == claims
 
 
 def test_table6_pipeline_reports_rows_a_profile_cannot_feed(monkeypatch):

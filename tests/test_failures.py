@@ -1,6 +1,8 @@
 """How failed episodes end (experiments.failures): the three endings read from real engine rollouts in the tiny world
 with a stand-in waypoint predictor, the rebuilt candidate list at the last pose, the table and the runner wrapper."""
 
+import json
+
 import numpy as np
 import pytest
 from tiny_world import TinyWorld
@@ -135,3 +137,22 @@ def test_table4_figures_carry_the_endings_shares():
     res = Table4Result(pd.DataFrame(), [], [], {}, pd.DataFrame(), endings=endings)
     figs = res.figures()
     assert figs == {"t4_unseen_fail_cap_pct_4": 25.0, "t4_unseen_fail_empty_pct_4": 25.0, "t4_unseen_fail_chosen_pct_4": 50.0}
+
+
+def test_an_evaluation_with_another_predictor_export_is_not_rebuilt(tmp_path):
+    pred = StandInPredictor(empty_from=3.0)
+    runner = AgentRunner(load_profile("smoke"), tmp_path, 0, False, world_factory=lambda *a: World(pred))
+    row = Row("random:predictor", "random", "predictor", group="control")
+    stats, preds, _ = _rollouts(runner.world("r2r"), action_space("predictor"), pred)
+    result_files.write_predictions(runner.run_dir(row), "val_unseen", preds)
+    evaluations = {(row.row, "val_unseen"): stats}
+    rebuilt = fl.endings_table(runner, [row], evaluations)
+    (runner.run_dir(row) / "evaluations.json").write_text(json.dumps({"val_unseen": {"key": "k", "predictor_weights": "708e479270e7c894"}}))
+    assert fl.recorded_export(runner, row, "val_unseen") == "708e479270e7c894"
+    other = fl.endings_table(runner, [row], evaluations)  # this machine's stand-in is not that export
+    assert other.loc[0, "failures"] == rebuilt.loc[0, "failures"] and other.loc[0, fl.CAP] == rebuilt.loc[0, fl.CAP]
+    assert other.loc[0, [fl.EMPTY, f"{fl.EMPTY} %", fl.CHOSEN, fl.START_MEAN, fl.START_NONE]].isna().all()
+    if rebuilt.loc[0, fl.EMPTY] + rebuilt.loc[0, fl.CHOSEN] > 0:  # failed STOPs there were: the rebuilt table split them
+        assert not np.isnan(rebuilt.loc[0, fl.EMPTY])
+    figures = fl.endings_figures(other, "t6")
+    assert all(not np.isnan(v) for v in figures.values()) and "t6_unseen_fail_empty_pct_random:predictor" not in figures

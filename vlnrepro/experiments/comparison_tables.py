@@ -14,7 +14,7 @@ as not run instead of failing.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -29,7 +29,7 @@ from vlnrepro.experiments.failures import endings_figures, endings_table
 from vlnrepro.experiments.results import Claim
 from vlnrepro.experiments.table4 import PAPER_ROWS as TABLE4_ROWS
 from vlnrepro.experiments.table4 import RANDOM_OF_SPACE
-from vlnrepro.io_utils import atomic_write_text
+from vlnrepro.io_utils import atomic_write_text, read_json
 
 PAPER_ONLY = "paper only"
 
@@ -88,6 +88,7 @@ class ComparisonResult:
     timings: dict[str, float] = field(default_factory=dict)
     files: dict[str, str] = field(default_factory=dict)  # row id -> inference file written
     endings: pd.DataFrame = field(default_factory=pd.DataFrame)  # how the val-unseen failures end (failures.endings_table)
+    exports: dict[str, str] = field(default_factory=dict)  # row id -> predictor export its evaluation used (predictor_exports)
 
     def figures(self, prefix: str, splits: Sequence[str]) -> dict[str, float]:
         """figures.json entries: SR / SPL of every evaluated row on the splits (e.g. t5_test_sr_4), and the endings'
@@ -150,6 +151,36 @@ def at_least(evals: Mapping[str, Mapping[str, Any]], winner: str, loser: str, me
 def _have(evals: Mapping[tuple[str, str], Mapping[str, Any]], split: str) -> dict[str, Mapping[str, Any]]:
     """{row: stats} of the rows evaluated (non-empty) on a split."""
     return {r: v for (r, s), v in evals.items() if s == split and v}
+
+
+def predictor_exports(runner: AgentRunner, rows: Sequence[Row], split: str) -> dict[str, str]:
+    """{row id: `predictor_weights` of its cached evaluation on split} for the rows evaluated on predicted waypoints
+    (the export's weights digest that evaluations.json keeps as provenance; exports differ across machines)."""
+    default = runner.profile.training.observations
+    out: dict[str, str] = {}
+    for r in rows:
+        index = runner.run_dir(r) / "evaluations.json"
+        entry = (read_json(index) if index.exists() else {}).get(r.split_name(split, default, default), {})
+        if entry.get("predictor_weights"):
+            out[r.row] = str(entry["predictor_weights"])
+    return out
+
+
+def note_mixed_exports(claims: Sequence[Claim], exports: Mapping[str, str], pairs: Mapping[str, Sequence[tuple[str, str]]]
+                       ) -> list[Claim]:
+    """The claims, each whose compared rows (pairs: claim id -> (row, row) pairs) were evaluated with different
+    predictor exports saying so in its detail: such a difference mixes the rows' factor with the export's weights and
+    the machine that made them. Verdicts are left as computed."""
+    out = []
+    for c in claims:
+        mixed = [f"{a} {exports[a]} vs {b} {exports[b]}" for a, b in pairs.get(c.id, ())
+                 if a in exports and b in exports and exports[a] != exports[b]]
+        out.append(replace(c, detail=f"{c.detail}; evaluated with different predictor exports ({'; '.join(mixed)}): the "
+                                     "difference mixes the rows' factor with the export and the machine") if mixed else c)
+    return out
+
+
+A2_PAIRS = {"A2.slide": tuple((f"{label}:slide", f"{label}:noslide") for label, _ in TABLEA2_AGENTS)}
 
 
 # ---------------------------------------------------------------------------------------------------- claims
@@ -341,9 +372,11 @@ def tableA2(profile: str, output_dir: str | Path, seed: int = 0, controls: bool 
     blocked = rxr_blockers(prof, rows, ("val_unseen",))
     evals = _evaluate(runner, [r for r in rows if r.row not in blocked], ("val_unseen",), extras=True)
     claims, missing = tableA2_claims(_have(evals, "val_unseen"), seed)
+    exports = predictor_exports(runner, [r for r in rows if r.row not in blocked], "val_unseen")
+    claims = note_mixed_exports(claims, exports, A2_PAIRS)
     notes = [f"row {r}: {why}" for r, why in blocked.items()]
     return ComparisonResult(tableA2_table(evals, "val_unseen", controls), claims, missing + notes, evals, dict(runner.timings),
-                            endings=endings_table(runner, rows, evals, "val_unseen"))
+                            endings=endings_table(runner, rows, evals, "val_unseen"), exports=exports)
 
 
 def tableA2_vs_paper(table: pd.DataFrame, paper: pd.DataFrame) -> pd.DataFrame:

@@ -8,6 +8,11 @@ last pose is rebuilt as the engine built it (the World's observation at that pos
 `training.engine._heatmaps`, `agents.candidates.build_candidates`, no augmentation: evaluation is greedy); on a
 low-level space every STOP is chosen. Nothing is re-run but that one candidate list per failed STOP, and (select spaces) the list at every
 episode's start pose: how many candidates the agent is offered before its first move, and how often none.
+
+The lists are rebuilt with this machine's exported predictor. An evaluation that did not record this export (its
+`predictor_weights` in evaluations.json is another digest, or absent: evaluations made before it was recorded; exports
+made on different machines differ) is not rebuilt: its failed STOPs are OTHER_EXPORT, its "no candidate" / "chosen
+STOP" shares and start candidates are NaN, and only the cap count stands.
 """
 
 from __future__ import annotations
@@ -17,10 +22,12 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 import pandas as pd
 
-from vlnrepro.experiments.agent_tables import AgentRunner, Row
+from vlnrepro.experiments.agent_tables import AgentRunner, Row, predictor_weights_digest
+from vlnrepro.io_utils import read_json
 
 CAP, EMPTY, CHOSEN = "decision cap", "no candidate", "chosen STOP"
 ENDINGS = (CAP, EMPTY, CHOSEN)
+OTHER_EXPORT = "STOP, not rebuilt (evaluated with another predictor export)"
 SUCCESS = 0.5  # per-episode `success` above this is a success
 START_MEAN, START_NONE = "start candidates", "start without candidate %"  # select spaces: at the episodes' start poses
 BATCH = 64  # poses whose heatmaps are computed in one predictor pass
@@ -53,9 +60,9 @@ def candidates_at(world: Any, space: Any, scene_id: str, position: Sequence[floa
 
 def failure_endings(world: Any, space: Any, stats: Mapping[str, Mapping[str, Any]],
                     predictions: Mapping[str, Sequence[Mapping[str, Any]]], scene_of: Mapping[str, str],
-                    predictor: Any = None) -> dict[str, str]:
+                    predictor: Any = None, rebuild_lists: bool = True) -> dict[str, str]:
     """{episode id: one of ENDINGS} of every failed episode in stats (module doc); KeyError naming a failed episode
-    without predictions or scene."""
+    without predictions or scene. rebuild_lists=False: a failed STOP on a select space is OTHER_EXPORT (no list rebuilt)."""
     from vlnrepro.agents.types import SELECT
 
     out: dict[str, str] = {}
@@ -70,6 +77,8 @@ def failure_endings(world: Any, space: Any, stats: Mapping[str, Mapping[str, Any
             out[str(eid)] = CAP
         elif space.kind != SELECT:
             out[str(eid)] = CHOSEN
+        elif not rebuild_lists:
+            out[str(eid)] = OTHER_EXPORT
         elif str(eid) not in scene_of:
             raise KeyError(f"failed episode {eid}: not among the split's episodes (no scene id)")
         else:
@@ -92,13 +101,23 @@ def endings_row(label: str, episodes: int, endings: Mapping[str, str], start_k: 
     """One table line: episodes, failures, per ending its count and % of the failures, and (select spaces) the mean
     number of candidates at the start poses and the % of starts with none."""
     line: dict[str, Any] = {"row": label, "episodes": int(episodes), "failures": len(endings)}
+    unresolved = any(v == OTHER_EXPORT for v in endings.values())
     for e in ENDINGS:
         n = sum(v == e for v in endings.values())
         line[e], line[f"{e} %"] = n, 100.0 * n / len(endings) if endings else float("nan")
+        if unresolved and e != CAP:
+            line[e], line[f"{e} %"] = float("nan"), float("nan")
     k = np.array(list(start_k.values()), float) if start_k else np.array([])
     line[START_MEAN] = float(k.mean()) if len(k) else float("nan")
     line[START_NONE] = float(100.0 * (k == 0).mean()) if len(k) else float("nan")
     return line
+
+
+def recorded_export(runner: AgentRunner, row: Row, split: str) -> str:
+    """The `predictor_weights` a row's evaluation on a split recorded in its evaluations.json ("" when none)."""
+    obs = runner.profile.training.observations
+    index = runner.run_dir(row) / "evaluations.json"
+    return str((read_json(index) if index.exists() else {}).get(row.split_name(split, obs, obs), {}).get("predictor_weights", ""))
 
 
 def row_endings(runner: AgentRunner, row: Row, split: str, stats: Mapping[str, Mapping[str, Any]]
@@ -117,9 +136,10 @@ def row_endings(runner: AgentRunner, row: Row, split: str, stats: Mapping[str, M
     evaluated = {str(e) for e in stats}
     scene_of = {str(t.episode.episode_id): t.episode.scene_id for t in world.tasks(split) if str(t.episode.episode_id) in evaluated}
     predictor = world.predictor() if space.needs_predictor else None
-    endings = failure_endings(world, space, stats, predictions, scene_of, predictor)
+    same = predictor is None or recorded_export(runner, row, split) == predictor_weights_digest(predictor)
+    endings = failure_endings(world, space, stats, predictions, scene_of, predictor, rebuild_lists=same)
     starts = None
-    if space.kind == SELECT:
+    if space.kind == SELECT and same:
         starts = start_candidates(world, space, {e: p for e, p in predictions.items() if e in evaluated}, scene_of, predictor)
     return endings, starts
 
@@ -145,4 +165,4 @@ def endings_figures(table: pd.DataFrame, prefix: str, split: str = "val_unseen")
     failures; one without has no shares)."""
     tag = split.replace("val_", "")
     return {f"{prefix}_{tag}_fail_{FIGURE_TAGS[e]}_pct_{r['row']}": float(r[f"{e} %"])
-            for _, r in table.iterrows() if r["failures"] > 0 for e in ENDINGS}
+            for _, r in table.iterrows() if r["failures"] > 0 for e in ENDINGS if not np.isnan(float(r[f"{e} %"]))}
