@@ -311,6 +311,10 @@ def test_a2_slide_says_when_its_rows_used_different_predictor_exports(tmp_path):
     assert "VLN-BERT" not in noted[0].detail[len(claims[0].detail):]  # that pair shares its export
     same = {r: "a2dbd8f0810d1ede" for r in exports}
     assert ct.note_mixed_exports(claims, same, ct.A2_PAIRS) == claims
+    # Table 6: the no-language and random controls are compared with the trained rows on val_unseen
+    assert ct.T6_PAIRS["S.language.rxr:cma"] == (("cma", "no-language:cma"),)
+    assert ct.T6_PAIRS["S.random.rxr:cma"] == (("cma", "random:predictor"),)
+    assert set(ct.T6_PAIRS) == {f"S.language.rxr:{w}" for w in ct.TABLE6_LANGUAGE_OF} | {f"S.random.rxr:{r.row}" for r in ct.TABLE6_ROWS}
 
 
 def test_table6_pipeline_reports_rows_a_profile_cannot_feed(monkeypatch):

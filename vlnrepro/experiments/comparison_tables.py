@@ -181,6 +181,9 @@ def note_mixed_exports(claims: Sequence[Claim], exports: Mapping[str, str], pair
 
 
 A2_PAIRS = {"A2.slide": tuple((f"{label}:slide", f"{label}:noslide") for label, _ in TABLEA2_AGENTS)}
+# Table 6's val-unseen sanity claims that compare two rows on predicted waypoints (T6.sota's loser, the low-level CMA, has none)
+T6_PAIRS = {**{f"S.language.rxr:{w}": ((w, b.row),) for w, b in TABLE6_LANGUAGE_OF.items()},
+            **{f"S.random.rxr:{r.row}": ((r.row, RANDOM_OF_SPACE[r.evaluated_actions]),) for r in TABLE6_ROWS}}
 
 
 # ---------------------------------------------------------------------------------------------------- claims
@@ -326,13 +329,14 @@ def table6(profile: str, output_dir: str | Path, seed: int = 0, controls: bool =
     table = with_methods(agent_table(rows, evals, TABLE6_SPLITS, TABLE6_COLUMNS), TABLE6_METHODS)
     table = add_paper_only(table, paper_table("table6"), TABLE6_METHODS)
     claims, missing = table6_claims(_have(evals, "test"), seed)
+    exports = predictor_exports(runner, [r for r in rows if r.row not in blocked], "val_unseen")
     if controls:
         sanity, sanity_missing = table6_sanity_claims(_have(evals, "val_unseen"), seed)
-        claims, missing = claims + sanity, missing + sanity_missing
+        claims, missing = claims + note_mixed_exports(sanity, exports, T6_PAIRS), missing + sanity_missing
     notes = [f"row {r}: {why}" for r, why in blocked.items()]
     notes += [f"split {s}: the {prof.name} RxR benchmark does not build it" for s in missing_splits(prof, TABLE6_SPLITS)]
     endings = endings_table(runner, rows, evals, "val_unseen")
-    return ComparisonResult(table, claims, missing + notes, evals, dict(runner.timings), files, endings)
+    return ComparisonResult(table, claims, missing + notes, evals, dict(runner.timings), files, endings, exports)
 
 
 def escape_stats(stats: Mapping[str, Mapping[str, Any]]) -> dict[str, float]:
