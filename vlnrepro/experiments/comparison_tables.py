@@ -25,11 +25,11 @@ from vlnrepro.config import Profile, load_profile
 from vlnrepro.experiments.agent_tables import (ORACLE_SR, AgentRunner, Row, agent_table, beats_spec, better, claims_of_rows, contrast,
                                                   oracle_spec, pick_rows, row_metrics)
 from vlnrepro.experiments.claims import bootstrap_claim
-from vlnrepro.experiments.failures import endings_figures, endings_table
+from vlnrepro.experiments.failures import endings_figures, endings_table, recorded_export
 from vlnrepro.experiments.results import Claim
 from vlnrepro.experiments.table4 import PAPER_ROWS as TABLE4_ROWS
 from vlnrepro.experiments.table4 import RANDOM_OF_SPACE
-from vlnrepro.io_utils import atomic_write_text, read_json
+from vlnrepro.io_utils import atomic_write_text
 
 PAPER_ONLY = "paper only"
 
@@ -156,14 +156,8 @@ def _have(evals: Mapping[tuple[str, str], Mapping[str, Any]], split: str) -> dic
 def predictor_exports(runner: AgentRunner, rows: Sequence[Row], split: str) -> dict[str, str]:
     """{row id: `predictor_weights` of its cached evaluation on split} for the rows evaluated on predicted waypoints
     (the export's weights digest that evaluations.json keeps as provenance; exports differ across machines)."""
-    default = runner.profile.training.observations
-    out: dict[str, str] = {}
-    for r in rows:
-        index = runner.run_dir(r) / "evaluations.json"
-        entry = (read_json(index) if index.exists() else {}).get(r.split_name(split, default, default), {})
-        if entry.get("predictor_weights"):
-            out[r.row] = str(entry["predictor_weights"])
-    return out
+    exports = {r.row: recorded_export(runner, r, split) for r in rows}
+    return {row: digest for row, digest in exports.items() if digest}
 
 
 def note_mixed_exports(claims: Sequence[Claim], exports: Mapping[str, str], pairs: Mapping[str, Sequence[tuple[str, str]]]

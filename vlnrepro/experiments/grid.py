@@ -30,6 +30,7 @@ from vlnrepro.io_utils import DataError, read_json
 
 DONE, TRAINING, INTERRUPTED, NOT_STARTED = "done", "training", "interrupted", "not started"
 STATES = (DONE, TRAINING, INTERRUPTED, NOT_STARTED)
+UNFINISHED = (TRAINING, INTERRUPTED)  # states with training left
 
 
 def table_rows() -> dict[str, tuple[Row, ...]]:
@@ -131,7 +132,7 @@ def status_table(runs: Sequence[RunStatus]) -> pd.DataFrame:
     """The grid as a table, one row per run (index: run id); hours left is NaN for runs done or not started."""
     rows = [{"run": r.run_id, "rows": " ".join(r.rows), "state": r.state, "epochs_done": r.epochs_done, "epochs": r.epochs,
              "s_per_epoch": r.seconds_per_epoch, "fastest_epoch_s": r.fastest_epoch,
-             "hours_left": r.hours_left if r.state in (TRAINING, INTERRUPTED) else math.nan,
+             "hours_left": r.hours_left if r.state in UNFINISHED else math.nan,
              "best_pt": r.checkpoint, "evaluated": " ".join(r.evaluated)} for r in runs]
     return pd.DataFrame(rows, columns=["run", "rows", "state", "epochs_done", "epochs", "s_per_epoch", "fastest_epoch_s",
                                        "hours_left", "best_pt", "evaluated"]).set_index("run")
@@ -151,7 +152,7 @@ def status_markdown(runs: Sequence[RunStatus]) -> str:
                      f"{fmt(r.hours_left, '.1f') if r.state != DONE else ''} | "
                      f"{'yes' if r.checkpoint else 'no'} | {' '.join(r.evaluated)} |")
     counts = {s: sum(r.state == s for r in runs) for s in STATES}
-    left = sum(r.hours_left for r in runs if r.state in (TRAINING, INTERRUPTED) and not math.isnan(r.hours_left))
+    left = sum(r.hours_left for r in runs if r.state in UNFINISHED and not math.isnan(r.hours_left))
     lines += ["", f"{len(runs)} runs: " + ", ".join(f"{n} {s}" for s, n in counts.items())
               + f"; about {left:.1f} h of training left in the runs in training or interrupted (at their own epoch times;"
               " an interrupted run has lost its last.pt and starts again from epoch 0)"]
