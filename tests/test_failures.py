@@ -156,3 +156,37 @@ def test_an_evaluation_with_another_predictor_export_is_not_rebuilt(tmp_path):
         assert not np.isnan(rebuilt.loc[0, fl.EMPTY])
     figures = fl.endings_figures(other, "t6")
     assert all(not np.isnan(v) for v in figures.values()) and "t6_unseen_fail_empty_pct_random:predictor" not in figures
+
+
+def test_a_rebuild_is_kept_in_the_run_folder_and_read_back_for_its_export(tmp_path):
+    pred = StandInPredictor(empty_from=3.0)
+    runner = AgentRunner(load_profile("smoke"), tmp_path, 0, False, world_factory=lambda *a: World(pred))
+    row = Row("random:predictor", "random", "predictor", group="control")
+    stats, preds, _ = _rollouts(runner.world("r2r"), action_space("predictor"), pred)
+    result_files.write_predictions(runner.run_dir(row), "val_unseen", preds)
+    evaluations = {(row.row, "val_unseen"): stats}
+    rebuilt = fl.endings_table(runner, [row], evaluations)
+    path = fl.store_path(runner, row, "val_unseen")
+    kept = json.loads(path.read_text())  # this machine rebuilt the lists: it kept the counts and each failure's ending
+    assert kept["failures"] == rebuilt.loc[0, "failures"] and sum(kept["counts"].values()) == kept["failures"]
+    assert kept["predictions_digest"] == fl.predictions_digest(result_files.read_predictions(runner.run_dir(row), "val_unseen"))
+    assert sorted(kept["endings"]) == sorted(e for e, s in stats.items() if s["success"] < 0.5)
+    # a machine whose export is not the recorded one reads the counts kept for that export back
+    (runner.run_dir(row) / "evaluations.json").write_text(json.dumps({"val_unseen": {"key": "k", "predictor_weights": "708e479270e7c894"}}))
+    path.write_text(json.dumps({**kept, "predictor_weights": "708e479270e7c894"}))
+    back = fl.endings_table(runner, [row], evaluations)
+    cols = ["failures", fl.CAP, fl.EMPTY, fl.CHOSEN, f"{fl.EMPTY} %", fl.START_MEAN, fl.START_NONE]
+    assert back.loc[0, cols].astype(float).tolist() == pytest.approx(rebuilt.loc[0, cols].astype(float).tolist(), nan_ok=True)
+    # counts kept for another export, or for other predictions, are not used
+    path.write_text(json.dumps({**kept, "predictor_weights": "4f9a10f020fa0eb3"}))
+    assert np.isnan(fl.endings_table(runner, [row], evaluations).loc[0, fl.START_MEAN])
+    path.write_text(json.dumps({**kept, "predictor_weights": "708e479270e7c894", "predictions_digest": "0" * 16}))
+    assert np.isnan(fl.endings_table(runner, [row], evaluations).loc[0, fl.START_MEAN])
+    # counts that disagree with the evaluation, or a file without a field, are named
+    bad = {**kept, "predictor_weights": "708e479270e7c894", "counts": {**kept["counts"], fl.CAP: kept["counts"][fl.CAP] + 1}}
+    path.write_text(json.dumps(bad))
+    with pytest.raises(ValueError, match="failure_endings_val_unseen.json.*counts.decision cap"):
+        fl.endings_table(runner, [row], evaluations)
+    path.write_text(json.dumps({k: v for k, v in kept.items() if k != "failures"} | {"predictor_weights": "708e479270e7c894"}))
+    with pytest.raises(ValueError, match="missing field 'failures'"):
+        fl.endings_table(runner, [row], evaluations)

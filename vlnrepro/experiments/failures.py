@@ -12,18 +12,24 @@ episode's start pose: how many candidates the agent is offered before its first 
 The lists are rebuilt with this machine's exported predictor. An evaluation that did not record this export (its
 `predictor_weights` in evaluations.json is another digest, or absent: evaluations made before it was recorded; exports
 made on different machines differ) is not rebuilt: its failed STOPs are OTHER_EXPORT, its "no candidate" / "chosen
-STOP" shares and start candidates are NaN, and only the cap count stands.
+STOP" shares and start candidates are NaN, and only the cap count stands, unless the run folder holds the counts
+once rebuilt with the export the evaluation recorded: every rebuild with a predictor is kept there
+(`failure_endings_<split name>.json`, keyed by that export and by a digest of the predictions it read), and a machine
+with another export reads those counts back instead of dropping them.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
+from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 import pandas as pd
 
 from vlnrepro.experiments.agent_tables import AgentRunner, Row, predictor_weights_digest
-from vlnrepro.io_utils import read_json
+from vlnrepro.io_utils import atomic_write_json, read_json
 
 CAP, EMPTY, CHOSEN = "decision cap", "no candidate", "chosen STOP"
 ENDINGS = (CAP, EMPTY, CHOSEN)
@@ -31,6 +37,8 @@ OTHER_EXPORT = "STOP, not rebuilt (evaluated with another predictor export)"
 SUCCESS = 0.5  # per-episode `success` above this is a success
 START_MEAN, START_NONE = "start candidates", "start without candidate %"  # select spaces: at the episodes' start poses
 BATCH = 64  # poses whose heatmaps are computed in one predictor pass
+STORE = "failure_endings_{split}.json"  # in the run folder: the counts of a rebuild, keyed by export and predictions
+STORE_FIELDS = ("predictor_weights", "predictions_digest", "episodes", "failures", "counts", START_MEAN, START_NONE)
 
 
 def candidates_at_poses(world: Any, space: Any, poses: Sequence[tuple[str, Sequence[float], float]], predictor: Any = None) -> list[int]:
@@ -120,10 +128,76 @@ def recorded_export(runner: AgentRunner, row: Row, split: str) -> str:
     return str((read_json(index) if index.exists() else {}).get(row.split_name(split, obs, obs), {}).get("predictor_weights", ""))
 
 
+def predictions_digest(predictions: Mapping[str, Sequence[Mapping[str, Any]]]) -> str:
+    """First 16 hex of the SHA-256 of a predictions mapping (sorted JSON): the evaluation a stored rebuild read."""
+    return hashlib.sha256(json.dumps(predictions, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def store_path(runner: AgentRunner, row: Row, split: str) -> Path:
+    """The run folder's file of the counts rebuilt for a row's evaluation on a split."""
+    obs = runner.profile.training.observations
+    return runner.run_dir(row) / STORE.format(split=row.split_name(split, obs, obs))
+
+
+def write_store(path: Path, line: Mapping[str, Any], export: str, digest: str, endings: Mapping[str, str], source: str) -> Path:
+    """Keep a rebuilt endings_row (its counts and start candidates, and each failed episode's ending) in path."""
+    return atomic_write_json(path, {
+        "predictor_weights": export, "predictions_digest": digest, "source": source,
+        "episodes": int(line["episodes"]), "failures": int(line["failures"]),
+        "counts": {e: int(line[e]) for e in ENDINGS}, START_MEAN: _number_or_none(line[START_MEAN]),
+        START_NONE: _number_or_none(line[START_NONE]), "endings": dict(endings)})
+
+
+def _number_or_none(x: Any) -> float | None:
+    """A float, or None for NaN (strict JSON)."""
+    return None if x is None or np.isnan(float(x)) else float(x)
+
+
+def stored_row(path: Path, label: str, export: str, digest: str, unresolved: Mapping[str, Any]) -> dict[str, Any] | None:
+    """The endings_row kept in path for this export and these predictions (None when there is none, or it was made
+    for another export or evaluation); ValueError naming the file and field when it is malformed or disagrees with
+    the evaluation's own failures and cap count (unresolved: the endings_row built without rebuilding)."""
+    if not path.exists():
+        return None
+    kept = read_json(path)
+    missing = [f for f in STORE_FIELDS if f not in kept]
+    if missing:
+        raise ValueError(f"{path}: missing field {missing[0]!r}")
+    if kept["predictor_weights"] != export or kept["predictions_digest"] != digest:
+        return None
+    counts = kept["counts"]
+    for e in ENDINGS:
+        if not isinstance(counts.get(e), int) or counts[e] < 0:
+            raise ValueError(f"{path}: field 'counts.{e}' must be a count, got {counts.get(e)!r}")
+    for fld, want in (("episodes", unresolved["episodes"]), ("failures", unresolved["failures"]),
+                      ("counts." + CAP, unresolved[CAP])):
+        got = counts[CAP] if fld.startswith("counts.") else kept[fld]
+        if got != want:
+            raise ValueError(f"{path}: field {fld!r} is {got}, but the evaluation it names has {want}")
+    if sum(counts.values()) != kept["failures"]:
+        raise ValueError(f"{path}: field 'counts' sums to {sum(counts.values())}, not its 'failures' {kept['failures']}")
+    line: dict[str, Any] = {"row": label, "episodes": kept["episodes"], "failures": kept["failures"]}
+    for e in ENDINGS:
+        line[e] = counts[e]
+        line[f"{e} %"] = 100.0 * counts[e] / kept["failures"] if kept["failures"] else float("nan")
+    nan = float("nan")
+    line[START_MEAN] = nan if kept[START_MEAN] is None else float(kept[START_MEAN])
+    line[START_NONE] = nan if kept[START_NONE] is None else float(kept[START_NONE])
+    return line
+
+
 def row_endings(runner: AgentRunner, row: Row, split: str, stats: Mapping[str, Mapping[str, Any]]
                 ) -> tuple[dict[str, str], dict[str, int] | None]:
     """(failure_endings, start_candidates or None on a low-level space) of a row's evaluation on a split (stats: its
     per-episode stats, from AgentRunner.evaluate)."""
+    endings, starts, _ = _row_endings(runner, row, split, stats)
+    return endings, starts
+
+
+def _row_endings(runner: AgentRunner, row: Row, split: str, stats: Mapping[str, Mapping[str, Any]]
+                 ) -> tuple[dict[str, str], dict[str, int] | None, dict[str, Any]]:
+    """row_endings, and {"export": the recorded export, "digest": of the predictions, "predictor": whether the space
+    needs one, "rebuilt": whether the lists were rebuilt}."""
     from vlnrepro.agents.action_spaces import action_space, capped
     from vlnrepro.agents.types import SELECT
     from vlnrepro.training import result_files
@@ -136,12 +210,28 @@ def row_endings(runner: AgentRunner, row: Row, split: str, stats: Mapping[str, M
     evaluated = {str(e) for e in stats}
     scene_of = {str(t.episode.episode_id): t.episode.scene_id for t in world.tasks(split) if str(t.episode.episode_id) in evaluated}
     predictor = world.predictor() if space.needs_predictor else None
-    same = predictor is None or recorded_export(runner, row, split) == predictor_weights_digest(predictor)
+    export = recorded_export(runner, row, split)
+    same = predictor is None or export == predictor_weights_digest(predictor)
     endings = failure_endings(world, space, stats, predictions, scene_of, predictor, rebuild_lists=same)
     starts = None
     if space.kind == SELECT and same:
         starts = start_candidates(world, space, {e: p for e, p in predictions.items() if e in evaluated}, scene_of, predictor)
-    return endings, starts
+    info = {"export": export, "digest": predictions_digest(predictions), "predictor": predictor is not None, "rebuilt": same}
+    return endings, starts, info
+
+
+def row_line(runner: AgentRunner, row: Row, split: str, stats: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
+    """The endings_row of a row's evaluation on a split: rebuilt (and kept in the run folder) when this machine has
+    the export the evaluation recorded, else read back from the run folder, else the cap count only (module doc)."""
+    endings, starts, info = _row_endings(runner, row, split, stats)
+    line = endings_row(row.row, len(stats), endings, starts)
+    if not info["predictor"]:
+        return line
+    path = store_path(runner, row, split)
+    if info["rebuilt"]:
+        write_store(path, line, info["export"], info["digest"], endings, "rebuilt by failures.row_line")
+        return line
+    return stored_row(path, row.row, info["export"], info["digest"], line) or line
 
 
 def endings_table(runner: AgentRunner, rows: Sequence[Row], evaluations: Mapping[tuple[str, str], Mapping[str, Any]],
@@ -152,7 +242,7 @@ def endings_table(runner: AgentRunner, rows: Sequence[Row], evaluations: Mapping
     for r in rows:
         stats = evaluations.get((r.row, split))
         if stats:
-            lines.append(endings_row(r.row, len(stats), *row_endings(runner, r, split, stats)))
+            lines.append(row_line(runner, r, split, stats))
     return pd.DataFrame(lines, columns=["row", "episodes", "failures", *(c for e in ENDINGS for c in (e, f"{e} %")),
                                         START_MEAN, START_NONE])
 
