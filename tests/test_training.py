@@ -262,3 +262,44 @@ def test_permuted_instructions_never_keep_their_own_path() -> None:
     assert [int(t.tokens[0]) for t in permute_instructions(tasks, 3)] == [int(t.tokens[0]) for t in permute_instructions(tasks, 3)]
     with pytest.raises(ValueError, match="two trajectories"):
         permute_instructions(tasks[:3], 0)
+
+
+def test_benchmark_evaluate_of_a_run_builds_the_runs_own_world(tmp_path, monkeypatch) -> None:
+    import argparse
+
+    from vlnrepro.training import cli, result_files, trainer
+
+    worlds: list[tuple] = []
+
+    class _World:
+        def __init__(self, profile, cache, seed, dataset, observations=None, sliding=None):
+            worlds.append((dataset, sliding))
+
+        def tasks(self, split, tokens="words", limit=0):
+            return []
+
+        def predictor(self):
+            return None
+
+    def _load(run_dir, world):
+        return cli.run_spec_of(run_dir), None
+
+    def _evaluate_tasks(tasks, *args, **kwargs):
+        return {}, {}, {}
+
+    run = tmp_path / "runs" / "rxr-cma-predictor-aug-sliding-s0"
+    spec = trainer.RunSpec(profile="smoke", dataset="rxr", agent="cma", actions="predictor-aug", variant="sliding")
+    from dataclasses import asdict
+
+    result_files.write_spec(run, asdict(spec))
+    monkeypatch.setattr(cli, "World", _World)
+    monkeypatch.setattr(cli, "runs_root", lambda profile: tmp_path / "runs")
+    monkeypatch.setattr(trainer, "load_trained_policy", _load)
+    monkeypatch.setattr(trainer, "evaluate_tasks", _evaluate_tasks)
+    args = dict(profile="smoke", agent="cma", dataset="r2r", run=run.name, actions=None, eval_actions="predictor", seed=0,
+                split="val_unseen", out=tmp_path / "out", observations=None)
+    cli.evaluate_benchmark(argparse.Namespace(**args))  # --dataset left at its default: the run's is used
+    assert worlds == [("rxr", True)]  # one World, the run's (an R2R World's vocabulary does not fit an RxR network)
+    (run / "spec.json").write_text('{"dataset": "rxr", "nonsense": 1}')
+    with pytest.raises(ValueError, match="spec.json"):
+        cli.evaluate_benchmark(argparse.Namespace(**args))

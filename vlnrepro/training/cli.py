@@ -71,11 +71,9 @@ def evaluate_benchmark(args: argparse.Namespace) -> dict[str, Path]:
     observations = getattr(args, "observations", None)
     if args.run:
         run_dir = runs_root(args.profile) / args.run
-        world = World(profile, cache_dir(args.profile), 0, dataset, observations)
+        spec = run_spec_of(run_dir)  # the run's dataset and motion rule build its World (its vocabulary sizes the network)
+        world = World(profile, cache_dir(args.profile), 0, spec.dataset, observations, spec.sliding)
         spec, policy = load_trained_policy(run_dir, world)
-        if spec.dataset != dataset or spec.sliding is not None:
-            world = World(profile, cache_dir(args.profile), 0, spec.dataset, observations, spec.sliding)
-            spec, policy = load_trained_policy(run_dir, world)
         agent, dataset, train_actions = "network", spec.dataset, spec.actions
         tokens = tokens_kind(spec.agent)
         out = Path(args.out) if args.out else run_dir
@@ -107,6 +105,20 @@ def evaluate_benchmark(args: argparse.Namespace) -> dict[str, Path]:
     paths = result_files.write_stats(out, split, per_episode)
     paths["predictions"] = result_files.write_predictions(out, split, predictions)
     return paths
+
+
+def run_spec_of(run_dir: Path) -> Any:
+    """The RunSpec of a trained run folder (FileNotFoundError without spec.json, DataError naming it when malformed)."""
+    from vlnrepro.io_utils import DataError, read_json
+    from vlnrepro.training.trainer import RunSpec
+
+    path = Path(run_dir) / "spec.json"
+    if not path.exists():
+        raise FileNotFoundError(f"{run_dir}: not a run folder (no spec.json); train it with python -m vlnrepro train")
+    try:
+        return RunSpec(**read_json(path))
+    except TypeError as exc:
+        raise DataError(path, "<spec>", str(exc)) from exc
 
 
 def permute_instructions(tasks: list[Any], seed: int = 0) -> list[Any]:
