@@ -281,7 +281,10 @@ def test_benchmark_evaluate_of_a_run_builds_the_runs_own_world(tmp_path, monkeyp
         def predictor(self):
             return None
 
-    def _load(run_dir, world):
+    loaded: list[str] = []
+
+    def _load(run_dir, world, which="best"):
+        loaded.append(which)
         return cli.run_spec_of(run_dir), None
 
     def _evaluate_tasks(tasks, *args, **kwargs):
@@ -300,6 +303,9 @@ def test_benchmark_evaluate_of_a_run_builds_the_runs_own_world(tmp_path, monkeyp
                 split="val_unseen", out=tmp_path / "out", observations=None)
     cli.evaluate_benchmark(argparse.Namespace(**args))  # --dataset left at its default: the run's is used
     assert worlds == [("rxr", True)]  # one World, the run's (an R2R World's vocabulary does not fit an RxR network)
+    assert loaded == ["best"] and (tmp_path / "out" / "stats_ep_ckpt_val_unseen_predictor.json").exists()
+    cli.evaluate_benchmark(argparse.Namespace(**args, checkpoint="last"))  # the model-selection check: its own split name
+    assert loaded == ["best", "last"] and (tmp_path / "out" / "stats_ep_ckpt_val_unseen_predictor_last.json").exists()
     (run / "spec.json").write_text('{"dataset": "rxr", "nonsense": 1}')
     with pytest.raises(ValueError, match="spec.json"):
         cli.evaluate_benchmark(argparse.Namespace(**args))

@@ -68,6 +68,8 @@ def _add_evaluate(sub: argparse._SubParsersAction) -> None:
                     help="benchmark split: give every episode another path's instruction (seeded by --seed; split S_permuted), "
                          "the wrong-instruction control of a trained run")
     ev.add_argument("--limit", type=int, default=0, metavar="N", help="benchmark split: evaluate its first N episodes only (default 0: all)")
+    ev.add_argument("--checkpoint", default="best", choices=["best", "last"],
+                    help="--run: the checkpoint to evaluate (default best.pt, the tables' choice; last is written as split S_last)")
     ev.add_argument("--observations", default=None, choices=["lattice", "exact"],
                     help="benchmark observations: feature-lattice lookup or exact render + encode (default: the profile's; "
                          "another than the profile's is written as split S_<observations>)")
