@@ -139,13 +139,18 @@ def test_table4_figures_carry_the_endings_shares():
     assert figs == {"t4_unseen_fail_cap_pct_4": 25.0, "t4_unseen_fail_empty_pct_4": 25.0, "t4_unseen_fail_chosen_pct_4": 50.0}
 
 
-def test_an_evaluation_with_another_predictor_export_is_not_rebuilt(tmp_path):
+def _random_row_evaluated(tmp_path):
+    """(runner, the random predictor row, its per-episode stats, evaluations) with its predictions file written."""
     pred = StandInPredictor(empty_from=3.0)
     runner = AgentRunner(load_profile("smoke"), tmp_path, 0, False, world_factory=lambda *a: World(pred))
     row = Row("random:predictor", "random", "predictor", group="control")
     stats, preds, _ = _rollouts(runner.world("r2r"), action_space("predictor"), pred)
     result_files.write_predictions(runner.run_dir(row), "val_unseen", preds)
-    evaluations = {(row.row, "val_unseen"): stats}
+    return runner, row, stats, {(row.row, "val_unseen"): stats}
+
+
+def test_an_evaluation_with_another_predictor_export_is_not_rebuilt(tmp_path):
+    runner, row, stats, evaluations = _random_row_evaluated(tmp_path)
     rebuilt = fl.endings_table(runner, [row], evaluations)
     (runner.run_dir(row) / "evaluations.json").write_text(json.dumps({"val_unseen": {"key": "k", "predictor_weights": "708e479270e7c894"}}))
     assert fl.recorded_export(runner, row, "val_unseen") == "708e479270e7c894"
@@ -159,12 +164,7 @@ def test_an_evaluation_with_another_predictor_export_is_not_rebuilt(tmp_path):
 
 
 def test_a_rebuild_is_kept_in_the_run_folder_and_read_back_for_its_export(tmp_path):
-    pred = StandInPredictor(empty_from=3.0)
-    runner = AgentRunner(load_profile("smoke"), tmp_path, 0, False, world_factory=lambda *a: World(pred))
-    row = Row("random:predictor", "random", "predictor", group="control")
-    stats, preds, _ = _rollouts(runner.world("r2r"), action_space("predictor"), pred)
-    result_files.write_predictions(runner.run_dir(row), "val_unseen", preds)
-    evaluations = {(row.row, "val_unseen"): stats}
+    runner, row, stats, evaluations = _random_row_evaluated(tmp_path)
     rebuilt = fl.endings_table(runner, [row], evaluations)
     path = fl.store_path(runner, row, "val_unseen")
     kept = json.loads(path.read_text())  # this machine rebuilt the lists: it kept the counts and each failure's ending

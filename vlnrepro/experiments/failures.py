@@ -108,16 +108,24 @@ def start_candidates(world: Any, space: Any, predictions: Mapping[str, Sequence[
 def endings_row(label: str, episodes: int, endings: Mapping[str, str], start_k: Mapping[str, int] | None = None) -> dict[str, Any]:
     """One table line: episodes, failures, per ending its count and % of the failures, and (select spaces) the mean
     number of candidates at the start poses and the % of starts with none."""
-    line: dict[str, Any] = {"row": label, "episodes": int(episodes), "failures": len(endings)}
-    unresolved = any(v == OTHER_EXPORT for v in endings.values())
-    for e in ENDINGS:
-        n = sum(v == e for v in endings.values())
-        line[e], line[f"{e} %"] = n, 100.0 * n / len(endings) if endings else float("nan")
-        if unresolved and e != CAP:
-            line[e], line[f"{e} %"] = float("nan"), float("nan")
+    counts = {e: sum(v == e for v in endings.values()) for e in ENDINGS}
     k = np.array(list(start_k.values()), float) if start_k else np.array([])
-    line[START_MEAN] = float(k.mean()) if len(k) else float("nan")
-    line[START_NONE] = float(100.0 * (k == 0).mean()) if len(k) else float("nan")
+    line = counts_row(label, episodes, len(endings), counts, float(k.mean()) if len(k) else None,
+                      float(100.0 * (k == 0).mean()) if len(k) else None)
+    if any(v == OTHER_EXPORT for v in endings.values()):
+        for e in (EMPTY, CHOSEN):  # unresolved STOPs: only the cap count stands
+            line[e], line[f"{e} %"] = float("nan"), float("nan")
+    return line
+
+
+def counts_row(label: str, episodes: int, failures: int, counts: Mapping[str, int], start_mean: float | None,
+               start_none: float | None) -> dict[str, Any]:
+    """endings_row from the counts per ending (and the start candidates' mean and % without, None = NaN)."""
+    line: dict[str, Any] = {"row": label, "episodes": int(episodes), "failures": int(failures)}
+    for e in ENDINGS:
+        line[e], line[f"{e} %"] = counts[e], 100.0 * counts[e] / failures if failures else float("nan")
+    line[START_MEAN] = float("nan") if start_mean is None else float(start_mean)
+    line[START_NONE] = float("nan") if start_none is None else float(start_none)
     return line
 
 
@@ -176,28 +184,15 @@ def stored_row(path: Path, label: str, export: str, digest: str, unresolved: Map
             raise ValueError(f"{path}: field {fld!r} is {got}, but the evaluation it names has {want}")
     if sum(counts.values()) != kept["failures"]:
         raise ValueError(f"{path}: field 'counts' sums to {sum(counts.values())}, not its 'failures' {kept['failures']}")
-    line: dict[str, Any] = {"row": label, "episodes": kept["episodes"], "failures": kept["failures"]}
-    for e in ENDINGS:
-        line[e] = counts[e]
-        line[f"{e} %"] = 100.0 * counts[e] / kept["failures"] if kept["failures"] else float("nan")
-    nan = float("nan")
-    line[START_MEAN] = nan if kept[START_MEAN] is None else float(kept[START_MEAN])
-    line[START_NONE] = nan if kept[START_NONE] is None else float(kept[START_NONE])
-    return line
+    return counts_row(label, kept["episodes"], kept["failures"], counts, kept[START_MEAN], kept[START_NONE])
 
 
 def row_endings(runner: AgentRunner, row: Row, split: str, stats: Mapping[str, Mapping[str, Any]]
-                ) -> tuple[dict[str, str], dict[str, int] | None]:
-    """(failure_endings, start_candidates or None on a low-level space) of a row's evaluation on a split (stats: its
-    per-episode stats, from AgentRunner.evaluate)."""
-    endings, starts, _ = _row_endings(runner, row, split, stats)
-    return endings, starts
-
-
-def _row_endings(runner: AgentRunner, row: Row, split: str, stats: Mapping[str, Mapping[str, Any]]
-                 ) -> tuple[dict[str, str], dict[str, int] | None, dict[str, Any]]:
-    """row_endings, and {"export": the recorded export, "digest": of the predictions, "predictor": whether the space
-    needs one, "rebuilt": whether the lists were rebuilt}."""
+                ) -> tuple[dict[str, str], dict[str, int] | None, dict[str, Any]]:
+    """(failure_endings, start_candidates or None on a low-level space, info) of a row's evaluation on a split (stats:
+    its per-episode stats, from AgentRunner.evaluate); info: {"export": the recorded export, "digest": of the
+    predictions ("" without a predictor), "predictor": whether the space needs one, "rebuilt": whether the lists were
+    rebuilt}."""
     from vlnrepro.agents.action_spaces import action_space, capped
     from vlnrepro.agents.types import SELECT
     from vlnrepro.training import result_files
@@ -216,14 +211,15 @@ def _row_endings(runner: AgentRunner, row: Row, split: str, stats: Mapping[str, 
     starts = None
     if space.kind == SELECT and same:
         starts = start_candidates(world, space, {e: p for e, p in predictions.items() if e in evaluated}, scene_of, predictor)
-    info = {"export": export, "digest": predictions_digest(predictions), "predictor": predictor is not None, "rebuilt": same}
+    digest = predictions_digest(predictions) if predictor is not None else ""  # only a predictor row is kept (row_line)
+    info = {"export": export, "digest": digest, "predictor": predictor is not None, "rebuilt": same}
     return endings, starts, info
 
 
 def row_line(runner: AgentRunner, row: Row, split: str, stats: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
     """The endings_row of a row's evaluation on a split: rebuilt (and kept in the run folder) when this machine has
     the export the evaluation recorded, else read back from the run folder, else the cap count only (module doc)."""
-    endings, starts, info = _row_endings(runner, row, split, stats)
+    endings, starts, info = row_endings(runner, row, split, stats)
     line = endings_row(row.row, len(stats), endings, starts)
     if not info["predictor"]:
         return line

@@ -69,11 +69,12 @@ def evaluate_benchmark(args: argparse.Namespace) -> dict[str, Path]:
     profile = load_profile(args.profile)
     policy, agent, dataset = None, args.agent, args.dataset
     observations = getattr(args, "observations", None)
+    which = checkpoint_of(args)
     if args.run:
         run_dir = runs_root(args.profile) / args.run
         spec = run_spec_of(run_dir)  # the run's dataset and motion rule build its World (its vocabulary sizes the network)
         world = World(profile, cache_dir(args.profile), 0, spec.dataset, observations, spec.sliding)
-        spec, policy = load_trained_policy(run_dir, world, checkpoint_of(args))
+        spec, policy = load_trained_policy(run_dir, world, which)
         agent, dataset, train_actions = "network", spec.dataset, spec.actions
         tokens = tokens_kind(spec.agent)
         out = Path(args.out) if args.out else run_dir
@@ -99,8 +100,8 @@ def evaluate_benchmark(args: argparse.Namespace) -> dict[str, Path]:
         split = f"{split}_{observations}"  # e.g. stats_ckpt_val_unseen_exact.json beside the lattice-observation files
     if permuted:
         split = f"{split}_permuted"
-    if args.run and checkpoint_of(args) != "best":
-        split = f"{split}_{checkpoint_of(args)}"  # e.g. stats_ckpt_val_unseen_last.json: the model-selection check
+    if args.run and which != "best":
+        split = f"{split}_{which}"  # e.g. stats_ckpt_val_unseen_last.json: the model-selection check
     if not args.run:
         result_files.write_spec(out, {"agent": agent, "actions": eval_actions, "dataset": dataset, "profile": args.profile,
                                       "seed": args.seed, "split": args.split})
