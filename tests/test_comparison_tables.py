@@ -207,6 +207,7 @@ class _FakeRunner:
         self.timings = {}
         self.profile = load_profile(profile) if isinstance(profile, str) else profile
         self.results_dir = results_dir
+        self.runs_dir = Path(results_dir) / "runs"
 
     def run_dir(self, row):
         return Path(self.results_dir) / "runs" / row.run_id(0)  # no evaluations.json there: no exports recorded
@@ -315,6 +316,24 @@ def test_a2_slide_says_when_its_rows_used_different_predictor_exports(tmp_path):
     assert ct.T6_PAIRS["S.language.rxr:cma"] == (("cma", "no-language:cma"),)
     assert ct.T6_PAIRS["S.random.rxr:cma"] == (("cma", "random:predictor"),)
     assert set(ct.T6_PAIRS) == {f"S.language.rxr:{w}" for w in ct.TABLE6_LANGUAGE_OF} | {f"S.random.rxr:{r.row}" for r in ct.TABLE6_ROWS}
+
+
+def test_table6_seed_check_reads_other_seeds_into_s_language(monkeypatch, tmp_path):
+    base, win, _ = _win_tie(40)
+    _FakeRunner.stats = {("cma", "val_unseen"): _stats(win), ("no-language:cma", "val_unseen"): _stats(base)}
+    _FakeRunner.calls = []
+    monkeypatch.setattr(ct, "AgentRunner", _FakeRunner)
+    monkeypatch.setattr(ct, "endings_table", lambda runner, rows, evals, split: pd.DataFrame())
+    lang, blind = ct.T6_LANGUAGE_ROWS["S.language.rxr:cma"]
+    assert (lang.row, blind.row) == ("cma", "no-language:cma")
+    for k in (0, 1):  # what the table's evaluation (seed 0) and `evaluate --run` (seed 1) leave in the run folders
+        for row, v in ((lang, win), (blind, base)):
+            result_files.write_stats(tmp_path / "runs" / row.run_id(k), "val_unseen", _stats(v))
+    res = ct.table6("smoke", tmp_path, rows=["cma", "no-language:cma"])
+    language = next(c for c in res.claims if c.id == "S.language.rxr:cma")
+    assert "seed check (SR, best.pt, seeds 0,1 pooled" in language.detail and language.verdict() == "held"
+    assert list(res.seeds["seeds"]) == ["0", "1", "0,1"] and set(res.seeds["checkpoint"]) == {"best"}  # no last.pt evaluations
+    assert not {c[1] for c in _FakeRunner.calls} & {lang.run_id(1), blind.run_id(1)}  # other seeds are read, never trained
 
 
 def test_table6_pipeline_reports_rows_a_profile_cannot_feed(monkeypatch):

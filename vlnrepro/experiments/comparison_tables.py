@@ -27,6 +27,7 @@ from vlnrepro.experiments.agent_tables import (ORACLE_SR, AgentRunner, Row, agen
 from vlnrepro.experiments.claims import bootstrap_claim
 from vlnrepro.experiments.failures import endings_figures, endings_table, recorded_export
 from vlnrepro.experiments.results import Claim
+from vlnrepro.experiments.seeds import note_seed_check, seed_check
 from vlnrepro.experiments.table4 import PAPER_ROWS as TABLE4_ROWS
 from vlnrepro.experiments.table4 import RANDOM_OF_SPACE
 from vlnrepro.io_utils import atomic_write_text
@@ -89,6 +90,7 @@ class ComparisonResult:
     files: dict[str, str] = field(default_factory=dict)  # row id -> inference file written
     endings: pd.DataFrame = field(default_factory=pd.DataFrame)  # how the val-unseen failures end (failures.endings_table)
     exports: dict[str, str] = field(default_factory=dict)  # row id -> predictor export its evaluation used (predictor_exports)
+    seeds: pd.DataFrame = field(default_factory=pd.DataFrame)  # the sanity claims on every seed trained for both rows (seeds.seed_check)
 
     def figures(self, prefix: str, splits: Sequence[str]) -> dict[str, float]:
         """figures.json entries: SR / SPL of every evaluated row on the splits (e.g. t5_test_sr_4), and the endings'
@@ -176,6 +178,8 @@ def note_mixed_exports(claims: Sequence[Claim], exports: Mapping[str, str], pair
 
 A2_PAIRS = {"A2.slide": tuple((f"{label}:slide", f"{label}:noslide") for label, _ in TABLEA2_AGENTS)}
 # Table 6's val-unseen sanity claims that compare two rows on predicted waypoints (T6.sota's loser, the low-level CMA, has none)
+# S.language on RxR as winner / loser rows, for the seed check (runs trained with other seeds outside the grid)
+T6_LANGUAGE_ROWS = {f"S.language.rxr:{r.row}": (r, TABLE6_LANGUAGE_OF[r.row]) for r in TABLE6_ROWS if r.row in TABLE6_LANGUAGE_OF}
 T6_PAIRS = {**{f"S.language.rxr:{w}": ((w, b.row),) for w, b in TABLE6_LANGUAGE_OF.items()},
             **{f"S.random.rxr:{r.row}": ((r.row, RANDOM_OF_SPACE[r.evaluated_actions]),) for r in TABLE6_ROWS}}
 
@@ -324,13 +328,16 @@ def table6(profile: str, output_dir: str | Path, seed: int = 0, controls: bool =
     table = add_paper_only(table, paper_table("table6"), TABLE6_METHODS)
     claims, missing = table6_claims(_have(evals, "test"), seed)
     exports = predictor_exports(runner, [r for r in rows if r.row not in blocked], "val_unseen")
+    seeds = pd.DataFrame()
     if controls:
         sanity, sanity_missing = table6_sanity_claims(_have(evals, "val_unseen"), seed)
-        claims, missing = claims + note_mixed_exports(sanity, exports, T6_PAIRS), missing + sanity_missing
+        seeds = seed_check(runner.runs_dir, T6_LANGUAGE_ROWS, "val_unseen", "SR", seed)
+        sanity = note_seed_check(note_mixed_exports(sanity, exports, T6_PAIRS), seeds)
+        claims, missing = claims + sanity, missing + sanity_missing
     notes = [f"row {r}: {why}" for r, why in blocked.items()]
     notes += [f"split {s}: the {prof.name} RxR benchmark does not build it" for s in missing_splits(prof, TABLE6_SPLITS)]
     endings = endings_table(runner, rows, evals, "val_unseen")
-    return ComparisonResult(table, claims, missing + notes, evals, dict(runner.timings), files, endings, exports)
+    return ComparisonResult(table, claims, missing + notes, evals, dict(runner.timings), files, endings, exports, seeds)
 
 
 def escape_stats(stats: Mapping[str, Mapping[str, Any]]) -> dict[str, float]:
