@@ -111,6 +111,28 @@ def test_runs_command(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: p
     assert "not an agent table notebook" in capsys.readouterr().err
 
 
+def test_runs_outside_the_grid_are_listed_apart(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                capsys: pytest.CaptureFixture[str]) -> None:
+    runs_dir = tmp_path / "results" / "smoke" / "runs"
+    _done(runs_dir, "rxr-cma-predictor-aug-s0")  # a grid row
+    _done(runs_dir, "rxr-cma-predictor-aug-s1")  # its second seed
+    (runs_dir / "rxr-cma-predictor-aug-s1" / "stats_ckpt_val_unseen.json").write_text("{}")
+    (runs_dir / "rxr-cma-predictor-aug-s1" / "stats_ckpt_val_unseen_last.json").write_text("{}")
+    _training(runs_dir, "rxr-cma-predictor-aug-no-language-s1", [90.0])
+    _done(runs_dir, "walkthrough-r2r-cma-graph-s0", 1)  # a walkthrough stand-in: not listed
+    (runs_dir / "rxr-oracle-predictor-s0").mkdir()  # a control's folder (a grid row, untrained)
+    (runs_dir / "rxr-oracle-predictor-s0" / "train_log.csv").write_text("epoch,seconds\n")
+    extra = grid.outside_grid(runs_dir, 18)
+    assert [r.run_id for r in extra] == ["rxr-cma-predictor-aug-no-language-s1", "rxr-cma-predictor-aug-s1"]
+    assert [r.state for r in extra] == [grid.TRAINING, grid.DONE] and extra[1].evaluated == ("val_unseen", "val_unseen_last")
+    text = grid.status_markdown(grid.grid_status(runs_dir, 18), extra)
+    assert "2 runs outside the grid" in text and "| rxr-cma-predictor-aug-s1 | outside the grid | done | 4 / 4 |" in text
+    assert f"{len(grid.grid_status(runs_dir, 18))} runs: 1 done," in text  # the counts are the grid's
+    monkeypatch.chdir(tmp_path)
+    assert main(["runs", "--profile", "smoke"]) == 0
+    assert "| rxr-cma-predictor-aug-no-language-s1 | outside the grid | training | 1 / 18 |" in capsys.readouterr().out
+
+
 def test_status_table_one_row_per_run(tmp_path: Path) -> None:
     _done(tmp_path, "rxr-cma-predictor-aug-s0")
     _training(tmp_path, "rxr-cma-lowlevel-s0", [360.0, 360.0])

@@ -125,9 +125,10 @@ def _runs(args: argparse.Namespace) -> int:
         if rows is not None:
             print(json.dumps(rows))
         return rc
-    rc, runs = _guarded("runs", lambda: grid.grid_status(runs_dir, load_profile(args.profile).training.epochs, seed=args.seed))
+    epochs = load_profile(args.profile).training.epochs
+    rc, runs = _guarded("runs", lambda: grid.grid_status(runs_dir, epochs, seed=args.seed))
     if runs is not None:
-        print(grid.status_markdown(runs))
+        print(grid.status_markdown(runs, grid.outside_grid(runs_dir, epochs, seed=args.seed)))
     return rc
 
 

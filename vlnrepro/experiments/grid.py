@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import csv
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Mapping, Sequence
 
@@ -31,6 +31,7 @@ from vlnrepro.io_utils import DataError, read_json
 DONE, TRAINING, INTERRUPTED, NOT_STARTED = "done", "training", "interrupted", "not started"
 STATES = (DONE, TRAINING, INTERRUPTED, NOT_STARTED)
 UNFINISHED = (TRAINING, INTERRUPTED)  # states with training left
+DATASETS = ("r2r", "rxr")  # first part of a run id (EXPERIMENTS.md §5)
 
 
 def table_rows() -> dict[str, tuple[Row, ...]]:
@@ -119,6 +120,23 @@ def grid_status(runs_dir: Path, planned_epochs: int, tables: Mapping[str, Sequen
     return [run_status(runs_dir, run_id, rows, planned_epochs) for run_id, rows in feeds.items()]
 
 
+def evaluated_splits(folder: Path) -> tuple[str, ...]:
+    """Split names a run folder holds aggregate stats for (`stats_ckpt_<S>.json`, as `evaluate --run` writes them)."""
+    return tuple(sorted(p.name[len("stats_ckpt_"):-len(".json")] for p in Path(folder).glob("stats_ckpt_*.json")))
+
+
+def outside_grid(runs_dir: Path, planned_epochs: int, tables: Mapping[str, Sequence[Row]] | None = None,
+                 seed: int = 0) -> list[RunStatus]:
+    """Trained run folders of a dataset (`r2r-...`, `rxr-...`) under runs_dir that no table row names (another seed:
+    `train --seed 1`), by name, each with its status and the splits it holds stats for (such runs are evaluated with
+    `evaluate --run`, not by a table). The walkthrough's stand-ins (`walkthrough-...`) are not listed."""
+    known = {r.run_id(seed) for rows in (table_rows() if tables is None else tables).values() for r in rows}
+    folders = sorted(p for p in Path(runs_dir).glob("*") if p.is_dir() and p.name not in known
+                     and p.name.split("-", 1)[0] in DATASETS and (p / "train_log.csv").exists())
+    return [replace(run_status(runs_dir, p.name, ("outside the grid",), planned_epochs), evaluated=evaluated_splits(p))
+            for p in folders]
+
+
 def ready_rows(stem: str, runs_dir: Path, seed: int = 0) -> list[str]:
     """Row ids of a notebook that need no training: its controls, and trained rows whose run has finished."""
     tables = table_rows()
@@ -138,9 +156,8 @@ def status_table(runs: Sequence[RunStatus]) -> pd.DataFrame:
                                        "hours_left", "best_pt", "evaluated"]).set_index("run")
 
 
-def status_markdown(runs: Sequence[RunStatus]) -> str:
-    """The grid as a markdown table, with a count per state and the training hours left of the runs in training
-    (interrupted runs: all their epochs, since they start again)."""
+def _markdown_lines(runs: Sequence[RunStatus]) -> list[str]:
+    """One markdown table line per run, under its header."""
     def fmt(x: float, spec: str) -> str:
         return "" if math.isnan(x) else format(x, spec)
 
@@ -151,9 +168,20 @@ def status_markdown(runs: Sequence[RunStatus]) -> str:
                      f"{fmt(r.seconds_per_epoch, '.0f')}{'' if math.isnan(r.fastest_epoch) else ', ' + fmt(r.fastest_epoch, '.0f')} | "
                      f"{fmt(r.hours_left, '.1f') if r.state != DONE else ''} | "
                      f"{'yes' if r.checkpoint else 'no'} | {' '.join(r.evaluated)} |")
+    return lines
+
+
+def status_markdown(runs: Sequence[RunStatus], extra: Sequence[RunStatus] = ()) -> str:
+    """The grid as a markdown table, with a count per state and the training hours left of the runs in training
+    (interrupted runs: all their epochs, since they start again); then the runs outside the grid (`outside_grid`),
+    which the counts leave out."""
+    lines = _markdown_lines(runs)
     counts = {s: sum(r.state == s for r in runs) for s in STATES}
     left = sum(r.hours_left for r in runs if r.state in UNFINISHED and not math.isnan(r.hours_left))
     lines += ["", f"{len(runs)} runs: " + ", ".join(f"{n} {s}" for s, n in counts.items())
               + f"; about {left:.1f} h of training left in the runs in training or interrupted (at their own epoch times;"
               " an interrupted run has lost its last.pt and starts again from epoch 0)"]
+    if extra:
+        lines += ["", f"{len(extra)} runs outside the grid (no table row; e.g. other seeds, read by 06's seed check):", "",
+                  *_markdown_lines(extra)]
     return "\n".join(lines)
