@@ -61,8 +61,11 @@ def test_last_checkpoint_lines_and_note(tmp_path):
     claim = Claim("lang", False, 0.0, "base", "inconclusive", (-1.0, 1.0), "S.language.rxr:cma")
     other = Claim("x", True, 1.0, "keep", "held", (0.5, 1.5), "S.random.rxr:cma")
     noted, kept = note_seed_check([claim, other], check)
-    assert noted.outcome == "inconclusive" and noted.ci95 == (-1.0, 1.0)  # the verdict is seed 0's
+    assert noted.outcome == "inconclusive" and noted.ci95 == (-1.0, 1.0)  # the verdict is the grid run's
     assert noted.detail.startswith("base; seed check (SR, best.pt, seeds 0,1 pooled") and "+62.50" in noted.detail
+    assert noted.detail.endswith("the verdict is the grid run's")
+    spl = note_seed_check([claim], seed_check(tmp_path, PAIRS, metric="SPL"))[0]
+    assert spl.detail.startswith("base; seed check (SPL, best.pt")
     assert kept == other
 
 

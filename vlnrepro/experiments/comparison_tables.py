@@ -177,9 +177,9 @@ def note_mixed_exports(claims: Sequence[Claim], exports: Mapping[str, str], pair
 
 
 A2_PAIRS = {"A2.slide": tuple((f"{label}:slide", f"{label}:noslide") for label, _ in TABLEA2_AGENTS)}
-# Table 6's val-unseen sanity claims that compare two rows on predicted waypoints (T6.sota's loser, the low-level CMA, has none)
 # S.language on RxR as winner / loser rows, for the seed check (runs trained with other seeds outside the grid)
 T6_LANGUAGE_ROWS = {f"S.language.rxr:{r.row}": (r, TABLE6_LANGUAGE_OF[r.row]) for r in TABLE6_ROWS if r.row in TABLE6_LANGUAGE_OF}
+# Table 6's val-unseen sanity claims that compare two rows on predicted waypoints (T6.sota's loser, the low-level CMA, has none)
 T6_PAIRS = {**{f"S.language.rxr:{w}": ((w, b.row),) for w, b in TABLE6_LANGUAGE_OF.items()},
             **{f"S.random.rxr:{r.row}": ((r.row, RANDOM_OF_SPACE[r.evaluated_actions]),) for r in TABLE6_ROWS}}
 

@@ -26,7 +26,7 @@ from vlnrepro.stats import verdict
 
 CHECKPOINTS = (("best", ""), ("last", "_last"))  # (label, split-name suffix of `evaluate --checkpoint`)
 RULE = "best"  # the checkpoint the tables judge (trainer's model selection on val_seen)
-COLUMNS = ("claim", "seeds", "checkpoint", "winner", "loser", "diff", "ci_lo", "ci_hi", "verdict", "episodes")
+COLUMNS = ("claim", "metric", "seeds", "checkpoint", "winner", "loser", "diff", "ci_lo", "ci_hi", "verdict", "episodes")
 
 
 def run_seeds(runs_dir: str | Path, row: Row) -> list[int]:
@@ -56,7 +56,7 @@ def _line(claim: str, seeds: Sequence[int], label: str, winner: Mapping[int, Map
     evals = {**{f"w{k}": winner[k] for k in seeds}, **{f"l{k}": loser[k] for k in seeds}}
     weights = {**{f"w{k}": 1.0 / len(seeds) for k in seeds}, **{f"l{k}": -1.0 / len(seeds) for k in seeds}}
     iv = contrast(evals, weights, metric, seed)
-    return {"claim": claim, "seeds": ",".join(map(str, seeds)), "checkpoint": label,
+    return {"claim": claim, "metric": metric, "seeds": ",".join(map(str, seeds)), "checkpoint": label,
             "winner": float(np.mean([row_metrics(winner[k], [metric])[metric] for k in seeds])),
             "loser": float(np.mean([row_metrics(loser[k], [metric])[metric] for k in seeds])),
             "diff": iv.estimate, "ci_lo": iv.lo, "ci_hi": iv.hi, "verdict": verdict(iv), "episodes": iv.n_units}
@@ -85,13 +85,14 @@ def pooled(check: pd.DataFrame, claim: str, checkpoint: str = RULE) -> dict[str,
     return part.iloc[0].to_dict() if len(part) else None
 
 
-def note_seed_check(claims: Sequence[Claim], check: pd.DataFrame, metric: str = "SR") -> list[Claim]:
-    """The claims, each with a pooled seed-check line saying so in its detail (the verdict is left as computed)."""
+def note_seed_check(claims: Sequence[Claim], check: pd.DataFrame) -> list[Claim]:
+    """The claims, each with a pooled seed-check line saying so in its detail (the verdict is left as computed: it
+    is the grid run's)."""
     out = []
     for c in claims:
         line = pooled(check, c.id) if len(check) else None
         out.append(c if line is None else replace(c, detail=(
-            f"{c.detail}; seed check ({metric}, {RULE}.pt, seeds {line['seeds']} pooled, seeds held fixed): "
+            f"{c.detail}; seed check ({line['metric']}, {RULE}.pt, seeds {line['seeds']} pooled, seeds held fixed): "
             f"{line['diff']:+.2f} [{line['ci_lo']:+.2f}, {line['ci_hi']:+.2f}] over {line['episodes']} episodes, "
-            f"{line['verdict']}; the verdict is seed 0's")))
+            f"{line['verdict']}; the verdict is the grid run's")))
     return out
