@@ -79,6 +79,28 @@ def test_one_seed_gives_no_pooled_line(tmp_path):
     assert seed_check(tmp_path / "none", PAIRS).empty
 
 
+def test_exports_are_read_from_either_record_and_a_mix_is_noted(tmp_path):
+    import json
+
+    from vlnrepro.training.cli import PROVENANCE
+
+    for k in (0, 1):
+        _write(tmp_path, LANG, k, list(range(20)))
+        _write(tmp_path, BLIND, k, list(range(10)))
+    (tmp_path / LANG.run_id(0) / "evaluations.json").write_text(json.dumps({"val_unseen": {"predictor_weights": "aaaa"}}))
+    (tmp_path / BLIND.run_id(0) / "evaluations.json").write_text(json.dumps({"val_unseen": {"predictor_weights": "aaaa"}}))
+    (tmp_path / LANG.run_id(1) / PROVENANCE).write_text(json.dumps({"val_unseen": {"predictor_weights": "aaaa"}}))
+    check = seed_check(tmp_path, PAIRS).set_index("seeds")
+    assert check.loc["0", "exports"] == "aaaa" and check.loc["1", "exports"] == "aaaa, not recorded"
+    claim = Claim("lang", False, 0.0, "base", "inconclusive", (-1.0, 1.0), "S.language.rxr:cma")
+    assert "predictor exports of its evaluations: aaaa, some not recorded" in note_seed_check([claim], check.reset_index())[0].detail
+    (tmp_path / BLIND.run_id(1) / PROVENANCE).write_text(json.dumps({"val_unseen": {"predictor_weights": "aaaa"}}))
+    noted = note_seed_check([claim], seed_check(tmp_path, PAIRS))[0]
+    assert "predictor exports" not in noted.detail  # one export for every pooled evaluation: nothing to say
+    (tmp_path / BLIND.run_id(1) / PROVENANCE).write_text(json.dumps({"val_unseen": {"predictor_weights": "bbbb"}}))
+    assert "exports of its evaluations: aaaa, bbbb" in note_seed_check([claim], seed_check(tmp_path, PAIRS))[0].detail
+
+
 def test_unknown_metric(tmp_path):
     with pytest.raises(KeyError, match="unknown metric"):
         seed_check(tmp_path, PAIRS, metric="XX")

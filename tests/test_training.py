@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 from dataclasses import replace
 from pathlib import Path
 
@@ -306,6 +308,10 @@ def test_benchmark_evaluate_of_a_run_builds_the_runs_own_world(tmp_path, monkeyp
     assert loaded == ["best"] and (tmp_path / "out" / "stats_ep_ckpt_val_unseen_predictor.json").exists()
     cli.evaluate_benchmark(argparse.Namespace(**args, checkpoint="last"))  # the model-selection check: its own split name
     assert loaded == ["best", "last"] and (tmp_path / "out" / "stats_ep_ckpt_val_unseen_predictor_last.json").exists()
+    record = json.loads((tmp_path / "out" / cli.PROVENANCE).read_text())  # what each evaluation used, split by split
+    assert set(record) == {"val_unseen_predictor", "val_unseen_predictor_last"}
+    assert record["val_unseen_predictor_last"] == {"predictor_weights": "", "checkpoint": "last", "permuted": False, "seed": 0,
+                                                   "episodes": 0}
     (run / "spec.json").write_text('{"dataset": "rxr", "nonsense": 1}')
     with pytest.raises(ValueError, match="spec.json"):
         cli.evaluate_benchmark(argparse.Namespace(**args))

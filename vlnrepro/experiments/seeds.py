@@ -26,7 +26,8 @@ from vlnrepro.stats import verdict
 
 CHECKPOINTS = (("best", ""), ("last", "_last"))  # (label, split-name suffix of `evaluate --checkpoint`)
 RULE = "best"  # the checkpoint the tables judge (trainer's model selection on val_seen)
-COLUMNS = ("claim", "metric", "seeds", "checkpoint", "winner", "loser", "diff", "ci_lo", "ci_hi", "verdict", "episodes")
+COLUMNS = ("claim", "metric", "seeds", "checkpoint", "winner", "loser", "diff", "ci_lo", "ci_hi", "verdict", "episodes", "exports")
+UNRECORDED = "not recorded"  # an evaluation that kept no predictor export (before `evaluate` recorded it)
 
 
 def run_seeds(runs_dir: str | Path, row: Row) -> list[int]:
@@ -50,16 +51,37 @@ def seed_stats(runs_dir: str | Path, row: Row, split: str, suffix: str = "") -> 
     return out
 
 
+def recorded_export(folder: Path, name: str) -> str:
+    """The predictor export a run folder's evaluation of split name used: the table's record (evaluations.json), else
+    `evaluate`'s (training.cli.PROVENANCE); "" when neither recorded one."""
+    from vlnrepro.io_utils import read_json
+    from vlnrepro.training.cli import PROVENANCE
+
+    for index in ("evaluations.json", PROVENANCE):
+        path = Path(folder) / index
+        entry = (read_json(path) if path.exists() else {}).get(name) or {}
+        if entry.get("predictor_weights"):
+            return str(entry["predictor_weights"])
+    return ""
+
+
+def seed_exports(runs_dir: str | Path, row: Row, split: str, suffix: str, seeds: Sequence[int]) -> dict[int, str]:
+    """{seed: the predictor export its evaluation recorded ("" when none)} of the row's runs."""
+    return {k: recorded_export(Path(runs_dir) / row.run_id(k), row.split_name(split) + suffix) for k in seeds}
+
+
 def _line(claim: str, seeds: Sequence[int], label: str, winner: Mapping[int, Mapping[str, Any]],
-          loser: Mapping[int, Mapping[str, Any]], metric: str, seed: int) -> dict[str, Any]:
-    """One seed-check line: winner and loser metric averaged over the seeds, and the paired difference's interval."""
+          loser: Mapping[int, Mapping[str, Any]], metric: str, seed: int, exports: Sequence[str] = ()) -> dict[str, Any]:
+    """One seed-check line: winner and loser metric averaged over the seeds, the paired difference's interval, and the
+    distinct predictor exports its evaluations recorded."""
     evals = {**{f"w{k}": winner[k] for k in seeds}, **{f"l{k}": loser[k] for k in seeds}}
     weights = {**{f"w{k}": 1.0 / len(seeds) for k in seeds}, **{f"l{k}": -1.0 / len(seeds) for k in seeds}}
     iv = contrast(evals, weights, metric, seed)
     return {"claim": claim, "metric": metric, "seeds": ",".join(map(str, seeds)), "checkpoint": label,
             "winner": float(np.mean([row_metrics(winner[k], [metric])[metric] for k in seeds])),
             "loser": float(np.mean([row_metrics(loser[k], [metric])[metric] for k in seeds])),
-            "diff": iv.estimate, "ci_lo": iv.lo, "ci_hi": iv.hi, "verdict": verdict(iv), "episodes": iv.n_units}
+            "diff": iv.estimate, "ci_lo": iv.lo, "ci_hi": iv.hi, "verdict": verdict(iv), "episodes": iv.n_units,
+            "exports": ", ".join(sorted({e or UNRECORDED for e in exports}))}
 
 
 def seed_check(runs_dir: str | Path, pairs: Mapping[str, tuple[Row, Row]], split: str = "val_unseen",
@@ -73,9 +95,10 @@ def seed_check(runs_dir: str | Path, pairs: Mapping[str, tuple[Row, Row]], split
         for label, suffix in CHECKPOINTS:
             w, lo = seed_stats(runs_dir, win, split, suffix), seed_stats(runs_dir, lose, split, suffix)
             both = sorted(set(w) & set(lo))
-            lines += [_line(claim, [k], label, w, lo, metric, seed) for k in both]
+            ew, el = seed_exports(runs_dir, win, split, suffix, both), seed_exports(runs_dir, lose, split, suffix, both)
+            lines += [_line(claim, [k], label, w, lo, metric, seed, (ew[k], el[k])) for k in both]
             if len(both) > 1:
-                lines.append(_line(claim, both, label, w, lo, metric, seed))
+                lines.append(_line(claim, both, label, w, lo, metric, seed, [*ew.values(), *el.values()]))
     return pd.DataFrame.from_records(lines, columns=list(COLUMNS))
 
 
@@ -94,5 +117,13 @@ def note_seed_check(claims: Sequence[Claim], check: pd.DataFrame) -> list[Claim]
         out.append(c if line is None else replace(c, detail=(
             f"{c.detail}; seed check ({line['metric']}, {RULE}.pt, seeds {line['seeds']} pooled, seeds held fixed): "
             f"{line['diff']:+.2f} [{line['ci_lo']:+.2f}, {line['ci_hi']:+.2f}] over {line['episodes']} episodes, "
-            f"{line['verdict']}; the verdict is the grid run's")))
+            f"{line['verdict']}{_exports_note(line['exports'])}; the verdict is the grid run's")))
     return out
+
+
+def _exports_note(exports: str) -> str:
+    """What the claim's note says of the pooled runs' predictor exports ("" when they share one recorded export)."""
+    found = exports.split(", ")
+    if len(found) == 1 and found[0] != UNRECORDED:
+        return ""
+    return f" (predictor exports of its evaluations: {exports.replace(UNRECORDED, 'some not recorded')})"

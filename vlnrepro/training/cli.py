@@ -107,7 +107,32 @@ def evaluate_benchmark(args: argparse.Namespace) -> dict[str, Path]:
                                       "seed": args.seed, "split": args.split})
     paths = result_files.write_stats(out, split, per_episode)
     paths["predictions"] = result_files.write_predictions(out, split, predictions)
+    paths["provenance"] = record_provenance(out, split, {"predictor_weights": predictor_digest(predictor), "checkpoint": which if args.run else "",
+                                                         "permuted": permuted, "seed": int(args.seed), "episodes": len(per_episode)})
     return paths
+
+
+PROVENANCE = "cli_evaluations.json"  # split name -> what `evaluate` used (the tables keep theirs in evaluations.json)
+
+
+def predictor_digest(predictor: Any) -> str:
+    """First 16 hex of the state-dict digest of a waypoint predictor's network ("" without one), as the tables record it
+    (`agent_tables.predictor_weights_digest`: the export's weights, equal for equal weights)."""
+    from vlnrepro.encoders.rgb import state_dict_digest
+
+    model = getattr(getattr(predictor, "predictor", predictor), "model", None)
+    return state_dict_digest(model)[:16] if model is not None and hasattr(model, "state_dict") else ""
+
+
+def record_provenance(out: Path, split: str, record: dict[str, Any]) -> Path:
+    """Set `split`'s entry of the run folder's cli_evaluations.json (written atomically; other splits kept)."""
+    from vlnrepro.io_utils import DataError, atomic_write_json, read_json
+
+    path = Path(out) / PROVENANCE
+    doc = read_json(path) if path.exists() else {}
+    if not isinstance(doc, dict):
+        raise DataError(path, "<document>", "expected an object keyed by split name")
+    return atomic_write_json(path, {**doc, split: record}, indent=2)
 
 
 def checkpoint_of(args: argparse.Namespace) -> str:
