@@ -83,12 +83,9 @@ def predictor_weights_digest(predictor: Any) -> str:
 
     Unlike predictor.json's `model_sha256` (a digest of the checkpoint zip, whose entries carry a temporary file
     name) it is equal for equal weights, so evaluations made with different exports can be told apart."""
-    from vlnrepro.encoders.rgb import state_dict_digest
+    from vlnrepro.training.cli import predictor_digest
 
-    model = getattr(getattr(predictor, "predictor", predictor), "model", None)
-    if model is None or not hasattr(model, "state_dict"):
-        return ""  # a stand-in without a network (tests)
-    return state_dict_digest(model)[:16]
+    return predictor_digest(predictor)  # "" for a stand-in without a network (tests)
 
 
 @dataclass

@@ -116,8 +116,8 @@ PROVENANCE = "cli_evaluations.json"  # split name -> what `evaluate` used (the t
 
 
 def predictor_digest(predictor: Any) -> str:
-    """First 16 hex of the state-dict digest of a waypoint predictor's network ("" without one), as the tables record it
-    (`agent_tables.predictor_weights_digest`: the export's weights, equal for equal weights)."""
+    """First 16 hex of the state-dict digest of a waypoint predictor's network ("" without one): the export's weights,
+    equal for equal weights, as `evaluate` and the tables (`agent_tables.predictor_weights_digest`) record it."""
     from vlnrepro.encoders.rgb import state_dict_digest
 
     model = getattr(getattr(predictor, "predictor", predictor), "model", None)
