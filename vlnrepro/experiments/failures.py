@@ -132,8 +132,18 @@ def counts_row(label: str, episodes: int, failures: int, counts: Mapping[str, in
 def recorded_export(runner: AgentRunner, row: Row, split: str) -> str:
     """The `predictor_weights` a row's evaluation on a split recorded in its evaluations.json ("" when none)."""
     obs = runner.profile.training.observations
-    index = runner.run_dir(row) / "evaluations.json"
-    return str((read_json(index) if index.exists() else {}).get(row.split_name(split, obs, obs), {}).get("predictor_weights", ""))
+    return folder_export(runner.run_dir(row), row.split_name(split, obs, obs))
+
+
+def folder_export(folder: Path, name: str, indexes: Sequence[str] = ("evaluations.json",)) -> str:
+    """The `predictor_weights` the first of a run folder's index files that has one recorded for split name ("" when
+    none does): evaluations.json is the tables' record, training.cli.PROVENANCE `evaluate`'s."""
+    for index in indexes:
+        path = Path(folder) / index
+        export = ((read_json(path) if path.exists() else {}).get(name) or {}).get("predictor_weights")
+        if export:
+            return str(export)
+    return ""
 
 
 def predictions_digest(predictions: Mapping[str, Sequence[Mapping[str, Any]]]) -> str:

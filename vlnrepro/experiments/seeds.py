@@ -21,6 +21,7 @@ import numpy as np
 import pandas as pd
 
 from vlnrepro.experiments.agent_tables import METRICS, Row, contrast, row_metrics
+from vlnrepro.experiments.failures import folder_export
 from vlnrepro.experiments.results import Claim
 from vlnrepro.stats import verdict
 
@@ -51,23 +52,13 @@ def seed_stats(runs_dir: str | Path, row: Row, split: str, suffix: str = "") -> 
     return out
 
 
-def recorded_export(folder: Path, name: str) -> str:
-    """The predictor export a run folder's evaluation of split name used: the table's record (evaluations.json), else
-    `evaluate`'s (training.cli.PROVENANCE); "" when neither recorded one."""
-    from vlnrepro.io_utils import read_json
+def seed_exports(runs_dir: str | Path, row: Row, split: str, suffix: str, seeds: Sequence[int]) -> dict[int, str]:
+    """{seed: the predictor export its evaluation recorded ("" when none): the table's record, else `evaluate`'s} of the
+    row's runs."""
     from vlnrepro.training.cli import PROVENANCE
 
-    for index in ("evaluations.json", PROVENANCE):
-        path = Path(folder) / index
-        entry = (read_json(path) if path.exists() else {}).get(name) or {}
-        if entry.get("predictor_weights"):
-            return str(entry["predictor_weights"])
-    return ""
-
-
-def seed_exports(runs_dir: str | Path, row: Row, split: str, suffix: str, seeds: Sequence[int]) -> dict[int, str]:
-    """{seed: the predictor export its evaluation recorded ("" when none)} of the row's runs."""
-    return {k: recorded_export(Path(runs_dir) / row.run_id(k), row.split_name(split) + suffix) for k in seeds}
+    return {k: folder_export(Path(runs_dir) / row.run_id(k), row.split_name(split) + suffix, ("evaluations.json", PROVENANCE))
+            for k in seeds}
 
 
 def _line(claim: str, seeds: Sequence[int], label: str, winner: Mapping[int, Mapping[str, Any]],
