@@ -135,3 +135,22 @@ def test_claim_specs_built_in_a_loop_keep_their_own_rows_and_list_missing_ones()
     assert [c.detail.split(":")[0] for c in claims[:2]] == ["SR #a > #low", "SR #b > #low"]  # no late binding to the last row
     assert claims[2].verdict() == "not held" and f"SR > {ORACLE_SR:g}" in claims[2].detail
     assert missing == ["S.random.missing (needs rows missing)"]
+
+
+def test_a_claim_missing_a_row_shows_its_other_halves_judged_but_no_verdict():
+    rng = np.random.default_rng(4)
+    good, bad = (rng.random(300) < 0.6).astype(float), (rng.random(300) < 0.2).astype(float)
+    evals = {"1": _stats(good), "5": _stats(bad), "6": _stats(good), "4": _stats(good), "9": _stats(good)}
+    claims, missing = table4_claims(evals)
+    assert not {"T4.graph", "T4.gap"} & {c.id for c in claims}  # row 10 is missing: no verdict
+    graph = next(m for m in missing if m.startswith("T4.graph "))
+    assert graph.startswith("T4.graph (needs rows 10; judged without them: SPL #1 > #5: held (")
+    assert "#6 > #10" not in graph
+    gap = next(m for m in missing if m.startswith("T4.gap "))
+    assert "SPL #4 > #5: held" in gap and "#9 > #10" not in gap and "(#9 - #10)" not in gap  # the contrast needs row 10
+    evals["10"] = _stats(bad)
+    claims, missing = table4_claims(evals)
+    full = {c.id: c for c in claims}["T4.graph"]
+    assert full.verdict() == "held" and "SPL #6 > #10: held" in full.detail and not any(m.startswith("T4.graph") for m in missing)
+    only_b = beats_spec("S.x", "x", evals, "1", "absent")
+    assert claims_of_rows([only_b], set(evals))[1] == ["S.x (needs rows absent)"]  # a spec without Parts: rows only

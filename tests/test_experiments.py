@@ -163,3 +163,27 @@ def test_claims_not_run_lists_expected_ids_without_an_answer_and_counts_them() -
     assert counts.loc["01_table1_high_level_actions", "not run"] == 2 and counts.loc["01_table1_high_level_actions", "not held"] == 1
     assert list(verdict_counts(verdict_table(claims)).columns) == ["notebook", "held", "not held", "inconclusive", "claims"]
     assert claims_not_run({}, {"X.1": ("nb", "text")})["id"].tolist() == ["X.1"]
+
+
+def test_not_run_notes_are_recorded_and_explain_the_missing_claims(tmp_path) -> None:
+    from vlnrepro.experiments import NOT_RUN_FILE, claims_not_run, load_results
+
+    notes = ["T4.graph (needs rows 10; judged without them: SPL #1 > #5: held (+3.000 [+1.000, +5.000]))",
+             "S.random.10 (needs rows 10)", "row 10: not trained", "S.random.4 (needs rows random:predictor)"]
+    record_claims(tmp_path, "04_table4_graph_vs_predictor", [greater("S.random.4: beats random", 2.0, 1.0)], notes)
+    record_claims(tmp_path, "05_table5_r2r_ce_comparison", [])  # no not_run given: nothing written for it
+    recorded = load_results(tmp_path, NOT_RUN_FILE)
+    assert recorded == {"04_table4_graph_vs_predictor": [notes[0], notes[1], notes[3]]}  # claim notes only
+    claims = load_results(tmp_path)
+    claims["04_table4_graph_vs_predictor"][0]["id"] = "S.random.4"
+    expected = {"T4.graph": ("04_table4_graph_vs_predictor", "graph beats low-level"),
+                "S.random": ("04_table4_graph_vs_predictor", "every agent beats random")}
+    missing = claims_not_run(claims, expected, recorded)
+    assert list(missing.columns) == ["notebook", "id", "claim", "verdict", "why"]
+    why = dict(zip(missing["id"], missing["why"]))
+    assert why["T4.graph"].startswith("needs rows 10; judged without them: SPL #1 > #5: held")
+    assert why["S.random.10"] == "needs rows 10"  # S.random.4 answers S.random, S.random.10 is still missing
+    assert dict(zip(missing["id"], missing["claim"]))["S.random.10"] == "every agent beats random"
+    assert "S.random.4" not in why  # answered in claims.json: a stale note is not listed
+    record_claims(tmp_path, "04_table4_graph_vs_predictor", [], [])  # rerun with every row: its notes are cleared
+    assert load_results(tmp_path, NOT_RUN_FILE) == {"04_table4_graph_vs_predictor": []}

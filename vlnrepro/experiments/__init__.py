@@ -5,6 +5,7 @@ from vlnrepro.experiments.claims import all_of, at_most, evaluate, greater, less
 from vlnrepro.experiments.paper import compare, paper_facts, paper_table, sync_paper_tables
 from vlnrepro.experiments.paths import find_repo_root, resolve_notebook_paths
 from vlnrepro.experiments.results import (
+    NOT_RUN_FILE,
     PAPER_CLAIMS,
     Claim,
     claims_frame,
@@ -21,7 +22,7 @@ from vlnrepro.experiments.results import (
 )
 
 __all__ = [
-    "PAPER_CLAIMS", "Claim", "RunCache", "all_of", "at_most", "claims_frame", "claims_not_run", "compare", "evaluate", "find_repo_root", "greater",
+    "NOT_RUN_FILE", "PAPER_CLAIMS", "Claim", "RunCache", "all_of", "at_most", "claims_frame", "claims_not_run", "compare", "evaluate", "find_repo_root", "greater",
     "less", "load_results", "pairwise", "paper_facts", "paper_table", "record_claims", "record_figures",
     "resolve_notebook_paths", "save_figure", "spec_hash", "summary", "sync_paper_tables", "table_links",
     "to_markdown", "verdict_counts", "verdict_table", "write_table",

@@ -22,7 +22,7 @@ import pandas as pd
 
 from vlnrepro.code_version import code_version
 from vlnrepro.config import Profile
-from vlnrepro.experiments.claims import all_of, bootstrap_claim
+from vlnrepro.experiments.claims import all_of, bootstrap_claim, part_text
 from vlnrepro.experiments.results import Claim
 from vlnrepro.io_utils import atomic_write_json, read_json
 from vlnrepro.stats import HELD, INCONCLUSIVE, NOT_HELD, Interval, bootstrap, mean
@@ -489,6 +489,39 @@ def above(stats: Mapping[str, Mapping[str, Any]], metric: str, threshold: float,
 
 ORACLE_SR = 95.0  # S.oracle: an oracle agent reaches SR >= 95% in its action space (EXPERIMENTS.md §2: ~2% end outside 3 m)
 ClaimSpec = tuple[str, str, Sequence[str], Callable[[], list[Claim]]]  # (id, text, rows it needs, its sub-claims)
+Part = tuple[Sequence[str], Callable[[], Claim]]  # (rows a sub-claim needs, the sub-claim)
+JUDGED_WITHOUT = "judged without them: "  # a not-run claim's note: the sub-claims whose rows have results
+
+
+@dataclass(frozen=True)
+class Parts:
+    """A claim's sub-claims, each with the rows it needs. Called, it judges them all (the claim); while a row is
+    missing, `judged` gives the sub-claims whose rows have results, shown beside 'not run', never as a verdict."""
+
+    parts: tuple[tuple[tuple[str, ...], Callable[[], Claim]], ...]
+
+    def __call__(self) -> list[Claim]:
+        """Every sub-claim (all rows present)."""
+        return [judge() for _, judge in self.parts]
+
+    def judged(self, have: set[str]) -> list[Claim]:
+        """The sub-claims whose rows all have results."""
+        return [judge() for rows, judge in self.parts if set(rows) <= have]
+
+
+def parts_spec(cid: str, text: str, parts: Sequence[Part]) -> ClaimSpec:
+    """The spec of a claim made of sub-claims on their own rows (its rows: theirs, in order)."""
+    needed = list(dict.fromkeys(r for rows, _ in parts for r in rows))
+    return (cid, text, needed, Parts(tuple((tuple(rows), judge) for rows, judge in parts)))
+
+
+def not_run_note(cid: str, needed: Sequence[str], have: set[str], parts: Callable[[], list[Claim]]) -> str:
+    """'<id> (needs rows ...)', with the sub-claims judged on the rows there are when the spec has Parts."""
+    note = f"needs rows {', '.join(n for n in needed if n not in have)}"
+    judged = parts.judged(have) if isinstance(parts, Parts) else []
+    if judged:
+        note += "; " + JUDGED_WITHOUT + "; ".join(part_text(c) for c in judged)
+    return f"{cid} ({note})"
 
 
 def claims_of_rows(specs: Sequence[ClaimSpec], have: set[str]) -> tuple[list[Claim], list[str]]:
@@ -496,10 +529,16 @@ def claims_of_rows(specs: Sequence[ClaimSpec], have: set[str]) -> tuple[list[Cla
     claims, missing = [], []
     for cid, text, needed, parts in specs:
         if not set(needed) <= have:
-            missing.append(f"{cid} (needs rows {', '.join(n for n in needed if n not in have)})")
+            missing.append(not_run_note(cid, needed, have, parts))
             continue
         claims.append(all_of(f"{cid}: {text}", parts(), id=cid))
     return claims, missing
+
+
+def better_part(evals: Mapping[str, Mapping[str, Mapping[str, Any]]], winner: str, loser: str, metric: str,
+                seed: int = 0, offset: float = 0.0) -> Part:
+    """The sub-claim 'row winner > row loser in metric' (better) with the two rows it needs."""
+    return ((winner, loser), functools.partial(better, evals, winner, loser, metric, seed, offset))
 
 
 def beats_spec(cid: str, text: str, evals: Mapping[str, Mapping[str, Mapping[str, Any]]], winner: str, loser: str,

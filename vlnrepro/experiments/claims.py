@@ -39,11 +39,16 @@ def all_of(name: str, claims: Sequence[Claim], detail: str = "", id: str = "") -
     if not claims:
         raise ValueError(f"claim {name!r}: all_of needs at least one sub-claim")
     worst = min(claims, key=lambda c: c.margin if np.isfinite(c.margin) else -np.inf)
-    parts = "; ".join(f"{c.name}: {c.verdict()} ({c.margin:+.3f}{_ci_text(c)})" for c in claims)
+    parts = "; ".join(part_text(c) for c in claims)
     if not any(c.outcome for c in claims):
         return Claim(name, all(c.held for c in claims), float(worst.margin), detail or parts, id=id)
     outcome = combine_verdicts([c.outcome or (HELD if c.held else NOT_HELD) for c in claims])
     return Claim(name, outcome == HELD, float(worst.margin), detail or parts, outcome, worst.ci95, id)
+
+
+def part_text(c: Claim) -> str:
+    """'name: verdict (margin [lo, hi])', how a sub-claim is shown in its claim's detail."""
+    return f"{c.name}: {c.verdict()} ({c.margin:+.3f}{_ci_text(c)})"
 
 
 def _ci_text(c: Claim) -> str:

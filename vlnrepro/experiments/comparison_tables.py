@@ -22,8 +22,8 @@ import numpy as np
 import pandas as pd
 
 from vlnrepro.config import Profile, load_profile
-from vlnrepro.experiments.agent_tables import (ORACLE_SR, AgentRunner, Row, agent_table, beats_spec, better, claims_of_rows, contrast,
-                                                  oracle_spec, pick_rows, row_metrics)
+from vlnrepro.experiments.agent_tables import (ORACLE_SR, AgentRunner, Row, agent_table, beats_spec, better, better_part, claims_of_rows,
+                                                  contrast, oracle_spec, parts_spec, pick_rows, row_metrics)
 from vlnrepro.experiments.claims import bootstrap_claim
 from vlnrepro.experiments.failures import endings_figures, endings_table, recorded_export
 from vlnrepro.experiments.results import Claim
@@ -188,8 +188,8 @@ T6_PAIRS = {**{f"S.language.rxr:{w}": ((w, b.row),) for w, b in TABLE6_LANGUAGE_
 def table5_claims(test: Mapping[str, Mapping[str, Any]], seed: int = 0) -> tuple[list[Claim], list[str]]:
     """T5.sota and T5.bert on R2R test (test: row id -> per-episode stats)."""
     specs = [
-        ("T5.sota", "on test, both our agents beat the low-level CMA (VLN-CE row) in SR and SPL (#4 > #5, #9 > #5)",
-         ["4", "5", "9"], lambda: [better(test, w, "5", m, seed) for w in ("4", "9") for m in ("SR", "SPL")]),
+        parts_spec("T5.sota", "on test, both our agents beat the low-level CMA (VLN-CE row) in SR and SPL (#4 > #5, #9 > #5)",
+                   [better_part(test, w, "5", m, seed) for w in ("4", "9") for m in ("SR", "SPL")]),
         ("T5.bert", "on test, VLN-BERT >= CMA in SPL (#9 >= #4)", ["4", "9"], lambda: [at_least(test, "9", "4", "SPL", seed)]),
     ]
     return claims_of_rows(specs, {k for k, v in test.items() if v})
@@ -197,9 +197,8 @@ def table5_claims(test: Mapping[str, Mapping[str, Any]], seed: int = 0) -> tuple
 
 def table6_claims(test: Mapping[str, Mapping[str, Any]], seed: int = 0) -> tuple[list[Claim], list[str]]:
     """T6.sota on RxR test: CMA and VLN-BERT (predictor-aug) beat the low-level CMA in SR, SPL, nDTW, SDTW."""
-    specs = [("T6.sota", "RxR test: both our agents beat the low-level CMA in SR, SPL, nDTW and SDTW",
-              ["cma", "vlnbert", "vlnce"],
-              lambda: [better(test, w, "vlnce", m, seed) for w in ("cma", "vlnbert") for m in ("SR", "SPL", "nDTW", "SDTW")])]
+    specs = [parts_spec("T6.sota", "RxR test: both our agents beat the low-level CMA in SR, SPL, nDTW and SDTW",
+                        [better_part(test, w, "vlnce", m, seed) for w in ("cma", "vlnbert") for m in ("SR", "SPL", "nDTW", "SDTW")])]
     return claims_of_rows(specs, {k for k, v in test.items() if v})
 
 
@@ -218,9 +217,8 @@ def table6_sanity_claims(unseen: Mapping[str, Mapping[str, Any]], seed: int = 0)
 
 def tableA2_claims(unseen: Mapping[str, Mapping[str, Any]], seed: int = 0) -> tuple[list[Claim], list[str]]:
     """A2.slide on RxR val_unseen: SR and SPL with sliding > without, both agents."""
-    specs = [("A2.slide", "sliding helps RxR agents: SR and SPL with sliding > without, both agents",
-              [r.row for r in TABLEA2_ROWS],
-              lambda: [better(unseen, f"{a}:slide", f"{a}:noslide", m, seed) for a, _ in TABLEA2_AGENTS for m in ("SR", "SPL")])]
+    specs = [parts_spec("A2.slide", "sliding helps RxR agents: SR and SPL with sliding > without, both agents",
+                        [better_part(unseen, f"{a}:slide", f"{a}:noslide", m, seed) for a, _ in TABLEA2_AGENTS for m in ("SR", "SPL")])]
     return claims_of_rows(specs, {k for k, v in unseen.items() if v})
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import fcntl
 import json
+import re
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -16,6 +17,8 @@ from vlnrepro.io_utils import atomic_write_json, atomic_write_text, read_json
 
 FIGURES_FILE = "figures.json"
 CLAIMS_FILE = "claims.json"
+NOT_RUN_FILE = "claims_not_run.json"  # per notebook: its claims still missing rows, as the notebook printed them
+NOT_RUN_NOTE = re.compile(r"^(\S+) \((needs rows .*)\)$")  # '<id> (needs rows ...[; judged without them: ...])'
 
 
 @dataclass(frozen=True)
@@ -97,10 +100,15 @@ def record_figures(output_dir: str | Path, notebook: str, figures: dict[str, Any
     return merge_json(Path(output_dir) / FIGURES_FILE, notebook, figures)
 
 
-def record_claims(output_dir: str | Path, notebook: str, claims: Iterable[Claim]) -> list[dict[str, Any]]:
-    """Record a notebook's claim verdicts under its own name in <output_dir>/claims.json; returns them."""
+def record_claims(output_dir: str | Path, notebook: str, claims: Iterable[Claim],
+                  not_run: Iterable[str] | None = None) -> list[dict[str, Any]]:
+    """Record a notebook's claim verdicts under its own name in <output_dir>/claims.json; returns them. With
+    `not_run` (its claims missing rows, '<id> (needs rows ...)'), those notes go to claims_not_run.json (other notes,
+    such as splits not built, are left out)."""
     rows = [c.record() for c in claims]
     merge_json(Path(output_dir) / CLAIMS_FILE, notebook, rows)
+    if not_run is not None:
+        merge_json(Path(output_dir) / NOT_RUN_FILE, notebook, [n for n in not_run if NOT_RUN_NOTE.match(n)])
     return rows
 
 
@@ -154,15 +162,31 @@ PAPER_CLAIMS: dict[str, tuple[str, str]] = {
 }
 
 
-def claims_not_run(claims_json: dict[str, list[dict[str, Any]]], expected: dict[str, tuple[str, str]] | None = None
-                   ) -> pd.DataFrame:
-    """The expected claims (default PAPER_CLAIMS) that no claims.json entry answers: notebook, id, claim, verdict
-    'not run' (their rows are not trained or not evaluated yet; the notebook prints which rows are missing)."""
+def claims_not_run(claims_json: dict[str, list[dict[str, Any]]], expected: dict[str, tuple[str, str]] | None = None,
+                   notes: dict[str, list[str]] | None = None) -> pd.DataFrame:
+    """The expected claims (default PAPER_CLAIMS) that no claims.json entry answers, verdict 'not run'. With `notes`
+    (claims_not_run.json: notebook -> '<id> (needs rows ...)'), a `why` column gives the rows each one needs and the
+    sub-claims judged without them, and the notebooks' other claims still missing rows (S.random.10 while S.random.1
+    answers S.random) are listed too, with the text of the expected claim they belong to."""
+    expected = expected if expected is not None else PAPER_CLAIMS
     ids = {str(c.get("id", "")) for cs in claims_json.values() for c in cs}
-    answered = lambda cid: any(i == cid or i.startswith(cid + ".") for i in ids)  # noqa: E731
-    rows = [{"notebook": nb, "id": cid, "claim": text, "verdict": "not run"}
-            for cid, (nb, text) in (expected if expected is not None else PAPER_CLAIMS).items() if not answered(cid)]
-    return pd.DataFrame(rows, columns=["notebook", "id", "claim", "verdict"])
+    belongs = lambda cid, e: cid == e or cid.startswith(e + ".")  # noqa: E731
+    answered = lambda cid: any(belongs(i, cid) for i in ids)  # noqa: E731
+    parsed = [(nb, m.group(1), m.group(2)) for nb, ns in sorted((notes or {}).items()) for n in ns
+              if (m := NOT_RUN_NOTE.match(n))]
+    why = lambda cid: "; ".join(w for _, i, w in parsed if belongs(i, cid))  # noqa: E731
+    rows = [{"notebook": nb, "id": cid, "claim": text, "verdict": "not run", "why": why(cid)}
+            for cid, (nb, text) in expected.items() if not answered(cid)]
+    listed = {r["id"] for r in rows}
+    for nb, cid, reason in parsed:
+        if cid in ids or any(belongs(cid, e) for e in listed):
+            continue
+        family = max((e for e in expected if belongs(cid, e)), key=len, default="")
+        rows.append({"notebook": nb, "id": cid, "claim": expected[family][1] if family else "", "verdict": "not run",
+                     "why": reason})
+        listed.add(cid)
+    columns = ["notebook", "id", "claim", "verdict", *(["why"] if notes is not None else [])]
+    return pd.DataFrame(rows, columns=["notebook", "id", "claim", "verdict", "why"])[columns]
 
 
 def verdict_counts(table: pd.DataFrame, not_run: pd.DataFrame | None = None) -> pd.DataFrame:

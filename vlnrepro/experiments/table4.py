@@ -17,7 +17,8 @@ import pandas as pd
 
 from vlnrepro.config import load_profile
 from vlnrepro.experiments.agent_tables import (ORACLE_SR, AgentRunner, ClaimSpec, Row, agent_table, auto_count, beats_spec, better,
-                                                  claims_of_rows, contrast, oracle_spec, pick_rows, row_metrics)
+                                                  better_part, claims_of_rows, contrast, oracle_spec, parts_spec, pick_rows,
+                                                  row_metrics)
 from vlnrepro.experiments.claims import bootstrap_claim
 from vlnrepro.experiments.failures import endings_figures, endings_table
 from vlnrepro.experiments.r2r_tables import controls
@@ -78,19 +79,19 @@ def select_rows(ids: Sequence[str] | None) -> tuple[Row, ...]:
 def table4_claims(evals: Mapping[str, Mapping[str, Any]], seed: int = 0) -> tuple[list[Claim], list[str]]:
     """T4.* and S.* claims on val_unseen (evals: row id -> per-episode stats); claims with a missing row are listed."""
     have = {k for k, v in evals.items() if v}
+    gain = lambda: bootstrap_claim("SPL (#9 - #10) - (#4 - #5) > 0",  # noqa: E731
+                                   contrast(evals, {"9": 1.0, "10": -1.0, "4": -1.0, "5": 1.0}, "SPL", seed))
+    pair = lambda w, l, m="SPL": better_part(evals, w, l, m, seed)  # noqa: E731
     specs: list[ClaimSpec] = [
-        ("T4.graph", "graph beats low-level for both agents (SPL #1 > #5, #6 > #10)", ["1", "5", "6", "10"],
-         lambda: [better(evals, "1", "5", "SPL", seed), better(evals, "6", "10", "SPL", seed)]),
-        ("T4.transfer", "a graph-trained agent loses with predicted waypoints (SPL #2 < #1, #7 < #6)", ["1", "2", "6", "7"],
-         lambda: [better(evals, "1", "2", "SPL", seed), better(evals, "6", "7", "SPL", seed)]),
-        ("T4.trainpred", "training with the predictor beats graph transfer (SPL #3 > #2, #8 > #7)", ["2", "3", "7", "8"],
-         lambda: [better(evals, "3", "2", "SPL", seed), better(evals, "8", "7", "SPL", seed)]),
-        ("T4.aug", "waypoint augmentation helps (SR and SPL #4 > #3, #9 > #8)", ["3", "4", "8", "9"],
-         lambda: [better(evals, w, l, m, seed) for w, l in (("4", "3"), ("9", "8")) for m in ("SR", "SPL")]),
-        ("T4.gap", "predicted waypoints close the gap (SPL #4 > #5, #9 > #10; VLN-BERT's gain > CMA's)", ["4", "5", "9", "10"],
-         lambda: [better(evals, "4", "5", "SPL", seed), better(evals, "9", "10", "SPL", seed),
-                  bootstrap_claim("SPL (#9 - #10) - (#4 - #5) > 0",
-                                  contrast(evals, {"9": 1.0, "10": -1.0, "4": -1.0, "5": 1.0}, "SPL", seed))]),
+        parts_spec("T4.graph", "graph beats low-level for both agents (SPL #1 > #5, #6 > #10)", [pair("1", "5"), pair("6", "10")]),
+        parts_spec("T4.transfer", "a graph-trained agent loses with predicted waypoints (SPL #2 < #1, #7 < #6)",
+                   [pair("1", "2"), pair("6", "7")]),
+        parts_spec("T4.trainpred", "training with the predictor beats graph transfer (SPL #3 > #2, #8 > #7)",
+                   [pair("3", "2"), pair("8", "7")]),
+        parts_spec("T4.aug", "waypoint augmentation helps (SR and SPL #4 > #3, #9 > #8)",
+                   [pair(w, l, m) for w, l in (("4", "3"), ("9", "8")) for m in ("SR", "SPL")]),
+        parts_spec("T4.gap", "predicted waypoints close the gap (SPL #4 > #5, #9 > #10; VLN-BERT's gain > CMA's)",
+                   [pair("4", "5"), pair("9", "10"), (("4", "5", "9", "10"), gain)]),
         ("T4.cma_aug_vs_graph", "CMA with augmented waypoints reaches CMA on the graph (SPL #4 >= #1 - 1)", ["1", "4"],
          lambda: [better(evals, "4", "1", "SPL", seed, offset=-1.0)]),
     ]
