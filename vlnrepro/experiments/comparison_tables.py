@@ -22,7 +22,7 @@ import numpy as np
 import pandas as pd
 
 from vlnrepro.config import Profile, load_profile
-from vlnrepro.experiments.agent_tables import (ORACLE_SR, AgentRunner, Row, agent_table, beats_spec, better, better_part, claims_of_rows,
+from vlnrepro.experiments.agent_tables import (ORACLE_SR, AgentRunner, Row, agent_table, beats_spec, better_part, claims_of_rows,
                                                   contrast, oracle_spec, parts_spec, pick_rows, row_metrics)
 from vlnrepro.experiments.claims import bootstrap_claim
 from vlnrepro.experiments.failures import endings_figures, endings_table, recorded_export
