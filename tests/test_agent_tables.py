@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from vlnrepro.experiments.agent_tables import (ORACLE_SR, Row, agent_table, beats_spec, better, claims_of_rows, contrast,
-                                              oracle_spec, paired, row_metrics, within)
+from vlnrepro.experiments.agent_tables import (ORACLE_SR, Row, agent_table, beats_spec, better, better_part, claims_of_rows, contrast,
+                                              oracle_spec, paired, parts_spec, row_metrics, within)
 from vlnrepro.experiments.table4 import ALL_ROWS, PAPER_ROWS, exact_rows, select_rows, table4_claims
 
 
@@ -154,3 +154,5 @@ def test_a_claim_missing_a_row_shows_its_other_halves_judged_but_no_verdict():
     assert full.verdict() == "held" and "SPL #6 > #10: held" in full.detail and not any(m.startswith("T4.graph") for m in missing)
     only_b = beats_spec("S.x", "x", evals, "1", "absent")
     assert claims_of_rows([only_b], set(evals))[1] == ["S.x (needs rows absent)"]  # a spec without Parts: rows only
+    with pytest.raises(ValueError, match="T.x"):
+        parts_spec("T.x", "x", [better_part(evals, "1", "5", "SR")], rows=["1", "6"])

@@ -55,7 +55,9 @@ def test_table1_subset_regenerates_only_its_rows_and_lists_the_claims_it_cannot_
     assert _FakeRunner.regenerated == ["1", "2", "3"]
     assert list(res.table["row"]) == ["1", "2", "3"] and list(res.table["teleport"]) == [1, 0, 1]
     assert [c.id for c in res.claims] == ["T1.close"]
-    assert any(m.startswith("T1.select (needs rows 4)") for m in res.not_run)
+    select = next(m for m in res.not_run if m.startswith("T1.select "))
+    assert select.startswith("T1.select (needs rows 4; judged without them: SR #1 > #3: ")  # the half rows 1, 3 judge
+    assert "#2 > #4" not in select
     assert any(m.startswith("T1.time") for m in res.not_run)
     assert rt.NOT_TIMED in res.not_run  # time_episodes < 0 says that nothing was timed, not only which rows are missing
 
@@ -76,6 +78,7 @@ def test_table2_subset(monkeypatch):
     assert res.figures("t2")["t2_unseen_fail_cap_pct_1"] == 50.0 and len(res.endings) == 1
     assert _FakeRunner.regenerated == ["1", "5"] and list(res.table["dist_m"]) == [0.25, 0.25]
     assert not res.claims and len(res.not_run) == 3 and res.not_run[-1] == rt.NOT_TIMED
+    assert "judged without them: SR #5 > #1: " in res.not_run[0] and "#6 > #2" not in res.not_run[0]
     assert rt.table2("smoke", "unused", rows=["5", "1"], time_episodes=0).not_run[-1] != rt.NOT_TIMED
 
 

@@ -509,10 +509,14 @@ class Parts:
         return [judge() for rows, judge in self.parts if set(rows) <= have]
 
 
-def parts_spec(cid: str, text: str, parts: Sequence[Part]) -> ClaimSpec:
-    """The spec of a claim made of sub-claims on their own rows (its rows: theirs, in order)."""
-    needed = list(dict.fromkeys(r for rows, _ in parts for r in rows))
-    return (cid, text, needed, Parts(tuple((tuple(rows), judge) for rows, judge in parts)))
+def parts_spec(cid: str, text: str, parts: Sequence[Part], rows: Sequence[str] | None = None) -> ClaimSpec:
+    """The spec of a claim made of sub-claims on their own rows (its rows: theirs, in the order of `rows` if given)."""
+    needed = list(dict.fromkeys(r for need, _ in parts for r in need))
+    if rows is not None:
+        if set(rows) != set(needed):
+            raise ValueError(f"claim {cid}: rows {list(rows)} are not the rows its parts need, {needed}")
+        needed = list(rows)
+    return (cid, text, needed, Parts(tuple((tuple(need), judge) for need, judge in parts)))
 
 
 def not_run_note(cid: str, needed: Sequence[str], have: set[str], parts: Callable[[], list[Claim]]) -> str:

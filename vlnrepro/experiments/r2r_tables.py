@@ -20,7 +20,8 @@ import pandas as pd
 
 from vlnrepro.config import load_profile
 from vlnrepro.experiments.agent_tables import (ORACLE_SR, AgentRunner, ClaimSpec, Row, agent_table, auto_count, beats_spec, better,
-                                                  claims_of_rows, oracle_spec, pick_rows, row_metrics, seconds_stats, within)
+                                                  better_part, claims_of_rows, oracle_spec, parts_spec, pick_rows, row_metrics,
+                                                  seconds_stats, within)
 from vlnrepro.experiments.failures import endings_figures, endings_table
 from vlnrepro.experiments.results import Claim
 
@@ -113,29 +114,34 @@ def _metric_and_time_claims(specs: Sequence[ClaimSpec], evals: Mapping[str, Mapp
     return claims + tc, missing + tm
 
 
+ROWS_1_4 = ["1", "2", "3", "4"]  # Table 1's paper rows, in the order a claim's missing rows are named
+
+
 def table1claims_of_rows(evals: Mapping[str, Mapping[str, Any]], times: Mapping[str, Mapping[str, float]], seed: int = 0) -> tuple[list[Claim], list[str]]:
     """T1.select, T1.close, T1.time on val_unseen (times: per-episode exact seconds)."""
     t = {r: seconds_stats(v) for r, v in times.items()}
     specs: list[ClaimSpec] = [
-        ("T1.select", "view selection helps (SR and SPL #1 > #3, #2 > #4)", ["1", "2", "3", "4"],
-         lambda: [better(evals, w, lo, m, seed) for w, lo in (("1", "3"), ("2", "4")) for m in ("SR", "SPL")]),
+        parts_spec("T1.select", "view selection helps (SR and SPL #1 > #3, #2 > #4)",
+                   [better_part(evals, w, lo, m, seed) for w, lo in (("1", "3"), ("2", "4")) for m in ("SR", "SPL")], ROWS_1_4),
         ("T1.close", "knowing navigable directions gets close to the graph (|SR #2 - SR #1| within 5 points)", ["1", "2"],
          lambda: [within("5 - |SR #2 - SR #1|", evals, "1", "2", "SR", 5.0, seed)]),
     ]
-    return _metric_and_time_claims(specs, evals, [("T1.time", "teleportation is faster (Time #1 < #2, #3 < #4)", ["1", "2", "3", "4"],
-                                                    lambda: [better(t, lo, w, "Time", seed) for w, lo in (("1", "2"), ("3", "4"))])], t)
+    time = parts_spec("T1.time", "teleportation is faster (Time #1 < #2, #3 < #4)",
+                      [better_part(t, lo, w, "Time", seed) for w, lo in (("1", "2"), ("3", "4"))], ROWS_1_4)
+    return _metric_and_time_claims(specs, evals, [time], t)
 
 
 def table2claims_of_rows(evals: Mapping[str, Mapping[str, Any]], times: Mapping[str, Mapping[str, float]], seed: int = 0) -> tuple[list[Claim], list[str]]:
     """T2.select and T2.time on val_unseen."""
     t = {r: seconds_stats(v) for r, v in times.items()}
     pairs = (("5", "1"), ("6", "2"), ("7", "3"), ("8", "4"))
-    specs: list[ClaimSpec] = [("T2.select", "view selection beats no selection at every distance (SR and SPL #5 > #1, #6 > #2, #7 > #3, #8 > #4)",
-              [r for p in pairs for r in p], lambda: [better(evals, w, lo, m, seed) for w, lo in pairs for m in ("SR", "SPL")])]
+    specs: list[ClaimSpec] = [parts_spec("T2.select", "view selection beats no selection at every distance (SR and SPL #5 > #1, #6 > #2, #7 > #3, #8 > #4)",
+                                         [better_part(evals, w, lo, m, seed) for w, lo in pairs for m in ("SR", "SPL")],
+                                         [r for p in pairs for r in p])]
     chain = (("1", "2"), ("2", "3"), ("3", "4"), ("5", "6"), ("6", "7"), ("7", "8"))
-    return _metric_and_time_claims(specs, evals, [("T2.time", "longer forward steps are faster (Time decreases with D in both groups)",
-                                                    [str(i) for i in range(1, 9)],
-                                                    lambda: [better(t, slow, fast, "Time", seed) for slow, fast in chain])], t)
+    time = parts_spec("T2.time", "longer forward steps are faster (Time decreases with D in both groups)",
+                      [better_part(t, slow, fast, "Time", seed) for slow, fast in chain], [str(i) for i in range(1, 9)])
+    return _metric_and_time_claims(specs, evals, [time], t)
 
 
 def tableA1claims_of_rows(evals: Mapping[tuple[str, str], Mapping[str, Any]], seed: int = 0) -> tuple[list[Claim], list[str]]:
