@@ -27,7 +27,7 @@ from vlnrepro.experiments.results import Claim
 from vlnrepro.io_utils import atomic_write_json, read_json
 from vlnrepro.stats import HELD, INCONCLUSIVE, NOT_HELD, Interval, bootstrap, mean
 from vlnrepro.training import result_files
-from vlnrepro.training.provenance import machine_label, record_training
+from vlnrepro.training.provenance import machine_label, predictor_digest, record_training
 
 TRAINED_AGENTS = ("cma", "vlnbert")
 SPLIT_PREFIX = {"val_seen": "seen", "val_unseen": "unseen", "test": "test"}
@@ -83,8 +83,6 @@ def predictor_weights_digest(predictor: Any) -> str:
 
     Unlike predictor.json's `model_sha256` (a digest of the checkpoint zip, whose entries carry a temporary file
     name) it is equal for equal weights, so evaluations made with different exports can be told apart."""
-    from vlnrepro.training.cli import predictor_digest
-
     return predictor_digest(predictor)  # "" for a stand-in without a network (tests)
 
 

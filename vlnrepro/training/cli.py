@@ -9,6 +9,7 @@ from typing import Any
 from vlnrepro.agents.action_spaces import action_space, capped
 from vlnrepro.config import PROFILES, load_profile
 from vlnrepro.training import result_files
+from vlnrepro.training.provenance import predictor_digest, record_training
 from vlnrepro.training.world import SPLITS, World
 
 
@@ -50,8 +51,6 @@ def train_command(args: argparse.Namespace) -> dict[str, Any]:
     out = runs_root(args.profile) / spec.run_id
     if group.writer:  # which machine (re)starts this run: provenance, not part of the spec
         from dataclasses import asdict
-
-        from vlnrepro.training.provenance import record_training
 
         record_training(out, result_files.spec_digest(asdict(spec)), group.size)
     result = train(spec, out, world, progress=group.writer)
@@ -113,15 +112,6 @@ def evaluate_benchmark(args: argparse.Namespace) -> dict[str, Path]:
 
 
 PROVENANCE = "cli_evaluations.json"  # split name -> what `evaluate` used (the tables keep theirs in evaluations.json)
-
-
-def predictor_digest(predictor: Any) -> str:
-    """First 16 hex of the state-dict digest of a waypoint predictor's network ("" without one): the export's weights,
-    equal for equal weights, as `evaluate` and the tables (`agent_tables.predictor_weights_digest`) record it."""
-    from vlnrepro.encoders.rgb import state_dict_digest
-
-    model = getattr(getattr(predictor, "predictor", predictor), "model", None)
-    return state_dict_digest(model)[:16] if model is not None and hasattr(model, "state_dict") else ""
 
 
 def record_provenance(out: Path, split: str, record: dict[str, Any]) -> Path:

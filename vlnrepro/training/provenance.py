@@ -90,3 +90,12 @@ def record_training(run_dir: str | Path, spec_digest: str, processes: int = 1, i
     run_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_json(path, entries, indent=2)
     return True
+
+
+def predictor_digest(predictor: Any) -> str:
+    """First 16 hex of the state-dict digest of a waypoint predictor's network ("" without one): the export's weights,
+    equal for equal weights, as `evaluate` (cli_evaluations.json) and the tables (evaluations.json) record it."""
+    from vlnrepro.encoders.rgb import state_dict_digest
+
+    model = getattr(getattr(predictor, "predictor", predictor), "model", None)
+    return state_dict_digest(model)[:16] if model is not None and hasattr(model, "state_dict") else ""
