@@ -63,7 +63,9 @@ def test_a_logged_run_without_last_pt_is_interrupted_and_starts_again(tmp_path: 
     assert "A2:CMA:slide" not in grid.ready_rows(ct.TABLEA2_NOTEBOOK, tmp_path)
     text = grid.status_markdown([lost])
     assert "| interrupted |" in text and "1 runs: 0 done, 0 training, 1 interrupted, 0 not started" in text
-    assert "about 1.0 h of training left" in text
+    assert "about 1.0 h of training left" in text and "not counted" not in text
+    text = grid.status_markdown([lost, grid.run_status(tmp_path, started.name, (), 18)])
+    assert "about 1.0 h of training left" in text and f"not counted, with no epoch logged yet: {started.name}" in text
 
 
 def test_grid_lists_every_trained_run_once_with_the_rows_it_feeds(tmp_path: Path) -> None:

@@ -173,14 +173,16 @@ def _markdown_lines(runs: Sequence[RunStatus]) -> list[str]:
 
 def status_markdown(runs: Sequence[RunStatus], extra: Sequence[RunStatus] = ()) -> str:
     """The grid as a markdown table, with a count per state and the training hours left of the runs in training
-    (interrupted runs: all their epochs, since they start again); then the runs outside the grid (`outside_grid`),
-    which the counts leave out."""
+    (interrupted runs: all their epochs, since they start again; runs with no logged epoch named as not counted); then
+    the runs outside the grid (`outside_grid`), which the counts leave out."""
     lines = _markdown_lines(runs)
     counts = {s: sum(r.state == s for r in runs) for s in STATES}
     left = sum(r.hours_left for r in runs if r.state in UNFINISHED and not math.isnan(r.hours_left))
+    unlogged = [r.run_id for r in runs if r.state in UNFINISHED and math.isnan(r.hours_left)]
     lines += ["", f"{len(runs)} runs: " + ", ".join(f"{n} {s}" for s, n in counts.items())
               + f"; about {left:.1f} h of training left in the runs in training or interrupted (at their own epoch times;"
-              " an interrupted run has lost its last.pt and starts again from epoch 0)"]
+              " an interrupted run has lost its last.pt and starts again from epoch 0)"
+              + (f"; not counted, with no epoch logged yet: {', '.join(unlogged)}" if unlogged else "")]
     if extra:
         lines += ["", f"{len(extra)} runs outside the grid (no table row; e.g. other seeds, read by 06's seed check):", "",
                   *_markdown_lines(extra)]
