@@ -201,3 +201,43 @@ def test_time_claims_are_judged_on_paired_per_episode_seconds():
     slow["4"] = {k: v * 10 for k, v in slow["4"].items()}  # fixed:3 slower than fixed:2
     claims, _ = rt.table2claims_of_rows({r: _stats(np.ones(20)) for r in slow}, slow)
     assert {c.id: c.verdict() for c in claims}["T2.time"] == "not held"
+
+
+class _SeedRunner(_FakeRunner):
+    """Times its paper rows (row 1 fastest, row 4 slowest) and records which seed timed what."""
+
+    timed: dict[int, list[str]] = {}
+
+    def __init__(self, profile, output_dir, seed=0, progress=True):
+        super().__init__(profile, output_dir, seed, progress)
+        self.seed, self.untimed = seed, {}
+
+    def run_dir(self, row):
+        from pathlib import Path
+
+        return Path("runs") / row.run_id(self.seed)
+
+    def time_rows(self, rows, split="val_unseen", n=10, retime=False):
+        _SeedRunner.timed[self.seed] = [r.row for r in rows]
+        return {r.row: {str(i): float(r.row) + 0.01 * i for i in range(n)} for r in rows}
+
+    def regenerate(self, rows, splits, time_split="", time_episodes=0, retime=False):
+        evals, _ = super().regenerate(rows, splits, time_split, time_episodes, retime)
+        paper = [r for r in rows if r.group == "paper"]
+        return evals, (self.time_rows(paper, time_split, time_episodes) if time_split and time_episodes > 0 else {})
+
+
+def test_table1_time_seed_times_the_other_seeds_runs_and_says_so(monkeypatch):
+    monkeypatch.setattr(rt, "AgentRunner", _SeedRunner)
+    _SeedRunner.timed = {}
+    res = rt.table1("smoke", "unused", rows=["1", "2", "3", "4"], time_episodes=3, time_seed=1)
+    assert _SeedRunner.timed == {1: ["1", "2", "3", "4"]}  # the table's own seed times nothing
+    assert list(res.table["time_run"]) == [f"r2r-cma-{a}-s1" for a in ("graph", "graph-select", "graph-teleport", "lowlevel")]
+    assert list(res.table["time_episodes"]) == [3, 3, 3, 3]
+    t1 = next(c for c in res.claims if c.id == "T1.time")
+    assert t1.verdict() == "held" and "timed on other runs of the same specs: #1 r2r-cma-graph-s1" in t1.detail
+    assert "timed on other runs" not in next(c for c in res.claims if c.id == "T1.select").detail
+    _SeedRunner.timed = {}
+    own = rt.table1("smoke", "unused", rows=["1", "2", "3", "4"], time_episodes=3)
+    assert _SeedRunner.timed == {0: ["1", "2", "3", "4"]} and own.table["time_run"].iloc[0] == "r2r-cma-graph-s0"
+    assert "timed on other runs" not in next(c for c in own.claims if c.id == "T1.time").detail

@@ -11,6 +11,7 @@ Table 4 does not already hold (`graph` and `lowlevel` are its controls), for the
 
 from __future__ import annotations
 
+from time import perf_counter
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
@@ -86,11 +87,23 @@ class AgentTableResult:
         return out | endings_figures(self.endings, prefix)
 
 
-def _time_table(times: Mapping[str, Mapping[str, float]], rows: Sequence[Row]) -> dict[str, dict[str, Any]]:
-    """{row: {"time_s_per_episode": mean, "time_episodes": n}} for every row (NaN / 0 when not timed, e.g. controls),
-    so the Time columns exist whichever rows were chosen."""
+def _time_table(times: Mapping[str, Mapping[str, float]], rows: Sequence[Row], timed_runs: Mapping[str, str] | None = None
+                ) -> dict[str, dict[str, Any]]:
+    """{row: {"time_s_per_episode": mean, "time_episodes": n, "time_run": run id timed}} for every row (NaN / 0 / ""
+    when not timed, e.g. controls), so the Time columns exist whichever rows were chosen."""
+    runs = timed_runs or {}
     return {r.row: {"time_s_per_episode": float(np.mean(list(times[r.row].values()))) if times.get(r.row) else float("nan"),
-                    "time_episodes": len(times.get(r.row, {}))} for r in rows}
+                    "time_episodes": len(times.get(r.row, {})), "time_run": runs.get(r.row, "") if times.get(r.row) else ""}
+            for r in rows}
+
+
+def _timed_elsewhere(claims: Sequence[Claim], timed_runs: Mapping[str, str], seed: int) -> list[Claim]:
+    """The Time claims' details name the runs timed when those are not the table's own (another seed of each row)."""
+    other = {r: run for r, run in sorted(timed_runs.items()) if not run.endswith(f"-s{int(seed)}")}
+    if not other:
+        return list(claims)
+    note = "; timed on other runs of the same specs: " + ", ".join(f"#{r} {run}" for r, run in other.items())
+    return [replace(c, detail=c.detail + note) if ".time" in c.id else c for c in claims]
 
 
 def sanity_claims(evals: Mapping[str, Mapping[str, Any]], rows: Sequence[Row], prefix: str, seed: int = 0
@@ -162,13 +175,22 @@ def tableA1claims_of_rows(evals: Mapping[tuple[str, str], Mapping[str, Any]], se
 
 
 def _run(profile: str, output_dir: str | Path, seed: int, rows: Sequence[Row], time_episodes: int, progress: bool,
-         retime: bool = False) -> tuple[AgentRunner, Any, Any]:
-    """Train + evaluate rows (and time them when asked; retime: time every paper row again, in one interleaved pass)."""
+         retime: bool = False, time_seed: int | None = None) -> tuple[AgentRunner, Any, Any, dict[str, str]]:
+    """Train + evaluate rows (and time them when asked; retime: time every paper row again, in one interleaved pass;
+    time_seed: time the runs of that seed instead of the rows' own): (runner, evals, times, {row: timed run id})."""
     prof = load_profile(profile)
     runner = AgentRunner(prof, output_dir, seed, progress)
     n = auto_count(prof, time_episodes, TIME_PER, 0) if time_episodes >= 0 else 0
-    evals, times = runner.regenerate(rows, SPLITS, "val_unseen" if n > 0 else "", n, retime)
-    return runner, evals, times
+    own = time_seed is None or int(time_seed) == int(seed)
+    evals, times = runner.regenerate(rows, SPLITS, "val_unseen" if n > 0 and own else "", n, retime)
+    timer = runner
+    if n > 0 and not own:
+        timer = AgentRunner(prof, output_dir, int(time_seed), progress)
+        t0 = perf_counter()
+        times = timer.time_rows([r for r in rows if r.group == "paper"], "val_unseen", n, retime)
+        runner.timings["timing"] = perf_counter() - t0
+        runner.untimed.update(timer.untimed)
+    return runner, evals, times, {row.row: timer.run_dir(row).name for row in rows if row.row in times}
 
 
 def _flag_columns(table: pd.DataFrame, flags: Mapping[str, tuple[Any, Any]], names: tuple[str, str], paper: Sequence[Row]
@@ -201,15 +223,20 @@ TABLE2 = FlaggedTable("Table 2", TABLE2_ROWS, TABLE2_CONTROLS, TABLE2_FLAGS, ("s
 
 
 def flagged_table(spec: FlaggedTable, profile: str, output_dir: str | Path, seed: int = 0, time_episodes: int = 0,
-                  progress: bool = True, rows: Sequence[str] | None = None, retime: bool = False) -> AgentTableResult:
+                  progress: bool = True, rows: Sequence[str] | None = None, retime: bool = False,
+                  time_seed: int | None = None) -> AgentTableResult:
     """Train, evaluate and time the chosen rows of Table 1 or 2, and judge its claims (time_episodes 0: auto, < 0: no
     timing; rows: the row ids to regenerate, None = all; claims needing other rows are listed as not run; retime: time
-    every chosen paper row again in one interleaved pass, for Times measured under the same load)."""
+    every chosen paper row again in one interleaved pass, for Times measured under the same load; time_seed: time the
+    runs of that seed (the same specs, trained when missing) instead of the rows' own, e.g. when the rows' checkpoints
+    are gone; the `time_run` column and the Time claims' details name the runs timed)."""
     chosen = pick_rows(spec.rows + spec.controls, rows, spec.name)
-    runner, evals, times = _run(profile, output_dir, seed, chosen, time_episodes, progress, retime)
-    table = _flag_columns(agent_table(chosen, evals, SPLITS, COLUMNS, _time_table(times, chosen)), spec.flags, spec.flag_names, spec.rows)
+    runner, evals, times, timed_runs = _run(profile, output_dir, seed, chosen, time_episodes, progress, retime, time_seed)
+    table = _flag_columns(agent_table(chosen, evals, SPLITS, COLUMNS, _time_table(times, chosen, timed_runs)), spec.flags,
+                          spec.flag_names, spec.rows)
     unseen = {r.row: evals[(r.row, "val_unseen")] for r in chosen}
     claims, missing = spec.claims(unseen, times, seed)
+    claims = _timed_elsewhere(claims, timed_runs, seed)
     sc, sm = sanity_claims(unseen, chosen, spec.prefix, seed)
     untimed = [f"Time of row {r}: {why}" for r, why in getattr(runner, "untimed", {}).items()]
     if time_episodes < 0:
@@ -219,15 +246,15 @@ def flagged_table(spec: FlaggedTable, profile: str, output_dir: str | Path, seed
 
 
 def table1(profile: str, output_dir: str | Path, seed: int = 0, time_episodes: int = 0, progress: bool = True,
-           rows: Sequence[str] | None = None, retime: bool = False) -> AgentTableResult:
+           rows: Sequence[str] | None = None, retime: bool = False, time_seed: int | None = None) -> AgentTableResult:
     """Table 1: CMA with graph / graph-select / graph-teleport / low-level actions, + controls (as flagged_table)."""
-    return flagged_table(TABLE1, profile, output_dir, seed, time_episodes, progress, rows, retime)
+    return flagged_table(TABLE1, profile, output_dir, seed, time_episodes, progress, rows, retime, time_seed)
 
 
 def table2(profile: str, output_dir: str | Path, seed: int = 0, time_episodes: int = 0, progress: bool = True,
-           rows: Sequence[str] | None = None, retime: bool = False) -> AgentTableResult:
+           rows: Sequence[str] | None = None, retime: bool = False, time_seed: int | None = None) -> AgentTableResult:
     """Table 2: CMA with low-level / fixed:D / fixed-select:D actions, + controls (as flagged_table)."""
-    return flagged_table(TABLE2, profile, output_dir, seed, time_episodes, progress, rows, retime)
+    return flagged_table(TABLE2, profile, output_dir, seed, time_episodes, progress, rows, retime, time_seed)
 
 
 def tableA1(profile: str, output_dir: str | Path, seed: int = 0, progress: bool = True,
@@ -235,7 +262,7 @@ def tableA1(profile: str, output_dir: str | Path, seed: int = 0, progress: bool 
     """Table A1: CMA and VLN-BERT trained and evaluated on the raw MP3D-like vs the constructed graph (rows: as table1;
     an agent without any chosen row is left out of the table)."""
     chosen = pick_rows(TABLEA1_ROWS, rows, "Table A1")
-    runner, evals, _ = _run(profile, output_dir, seed, chosen, -1, progress)
+    runner, evals, _, _ = _run(profile, output_dir, seed, chosen, -1, progress)
     records = []
     for agent in ("CMA", "VLN-BERT"):
         if not any(r.label == agent for r in chosen):
