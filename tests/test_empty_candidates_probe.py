@@ -2,27 +2,15 @@
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 
 from vlnrepro.agents import candidates
 from vlnrepro.predictor.api import peak_to_candidate
 from vlnrepro.predictor.nms import Peak
 
-PROBE = Path(__file__).resolve().parents[1] / "diagnostics" / "empty_candidates_probe.py"
 
-
-def _probe():
-    spec = importlib.util.spec_from_file_location("empty_candidates_probe", PROBE)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-def test_fallback_only_when_nms_keeps_nothing(monkeypatch) -> None:
-    probe = _probe()
+def test_fallback_only_when_nms_keeps_nothing(monkeypatch, diagnostic) -> None:
+    probe = diagnostic("empty_candidates_probe")
     counts = {"lists": 0, "fallbacks": 0}
     patched = probe.with_fallback(counts)
     low = np.full((120, 12), -100.0, np.float32)

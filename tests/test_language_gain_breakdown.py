@@ -2,25 +2,13 @@
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 import pandas as pd
 import pytest
 
-SCRIPT = Path(__file__).resolve().parents[1] / "diagnostics" / "language_gain_breakdown.py"
 
-
-def _script():
-    spec = importlib.util.spec_from_file_location("language_gain_breakdown", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-def test_breakdown_bins_pair_the_episodes_and_find_a_gain_only_where_it_is() -> None:
-    mod = _script()
+def test_breakdown_bins_pair_the_episodes_and_find_a_gain_only_where_it_is(diagnostic) -> None:
+    mod = diagnostic("language_gain_breakdown")
     n = 300
     length = np.linspace(5.0, 12.0, n)
     lang = (np.arange(n) % 2 == 0).astype(float)
@@ -36,7 +24,7 @@ def test_breakdown_bins_pair_the_episodes_and_find_a_gain_only_where_it_is() -> 
     assert 35.0 < lo < 50.0  # the interval excludes zero where the gain is
 
 
-def test_missing_stats_name_the_file(tmp_path) -> None:
-    mod = _script()
+def test_missing_stats_name_the_file(tmp_path, diagnostic) -> None:
+    mod = diagnostic("language_gain_breakdown")
     with pytest.raises(FileNotFoundError, match="stats_ep_ckpt_val_unseen.json: no per-episode stats"):
         mod.read_stats(tmp_path / "run" / "stats_ep_ckpt_val_unseen.json")

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import importlib.util
-from pathlib import Path
 
 import torch
 import torch.nn.functional as F
@@ -12,17 +10,9 @@ import torch.nn.functional as F
 from vlnrepro.agents.networks import PolicyConfig, build_policy
 from vlnrepro.agents.types import LOWLEVEL, N_VIEWS
 
-PROBE = Path(__file__).resolve().parents[1] / "diagnostics" / "training_memory_probe.py"
 CFG = PolicyConfig(vocab_size=30, rgb_dim=6, depth_dim=4, modality_dim=8, word_embedding_dim=8, hidden_dim=16,
                    action_dim=8, dropout=0.3)  # dropout on: the recomputation must replay the same masks
 B, L, T = 3, 7, 4
-
-
-def _probe():
-    spec = importlib.util.spec_from_file_location("training_memory_probe", PROBE)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
 
 
 def _unroll_loss(policy, seed: int) -> torch.Tensor:
@@ -47,8 +37,8 @@ def _grads(policy) -> dict[str, torch.Tensor]:
     return {n: p.grad.clone() for n, p in policy.named_parameters() if p.grad is not None}
 
 
-def test_checkpointed_step_gives_the_same_loss_and_gradients() -> None:
-    probe = _probe()
+def test_checkpointed_step_gives_the_same_loss_and_gradients(diagnostic) -> None:
+    probe = diagnostic("training_memory_probe")
     torch.manual_seed(0)
     plain = build_policy("vlnbert", LOWLEVEL, CFG).train()
     ckpt = build_policy("vlnbert", LOWLEVEL, CFG).train()
@@ -67,8 +57,8 @@ def test_checkpointed_step_gives_the_same_loss_and_gradients() -> None:
     assert not torch.equal(a.detach(), c.detach())
 
 
-def test_no_grad_calls_skip_checkpointing(monkeypatch) -> None:
-    probe = _probe()
+def test_no_grad_calls_skip_checkpointing(monkeypatch, diagnostic) -> None:
+    probe = diagnostic("training_memory_probe")
     calls = []
     monkeypatch.setattr(probe, "checkpoint", lambda *a, **k: calls.append(1))
     torch.manual_seed(0)
@@ -79,8 +69,8 @@ def test_no_grad_calls_skip_checkpointing(monkeypatch) -> None:
     assert calls == []
 
 
-def test_no_stop_lowers_only_the_stop_column() -> None:
-    probe = _probe()
+def test_no_stop_lowers_only_the_stop_column(diagnostic) -> None:
+    probe = diagnostic("training_memory_probe")
     torch.manual_seed(0)
     policy = build_policy("vlnbert", LOWLEVEL, dataclasses.replace(CFG, dropout=0.0)).eval()
     g = torch.Generator().manual_seed(2)
