@@ -11,9 +11,9 @@ Table 4 does not already hold (`graph` and `lowlevel` are its controls), for the
 
 from __future__ import annotations
 
-from time import perf_counter
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from time import perf_counter
 from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
