@@ -13,7 +13,6 @@ successes and how many episodes each agent ended without moving (path length 0).
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -24,6 +23,7 @@ from vlnrepro.data.benchmark_episodes import load_benchmark_split
 from vlnrepro.data.tokenize import word_tokens
 from vlnrepro.stats import bootstrap, mean
 from vlnrepro.training.cli import cache_dir, runs_root
+from vlnrepro.training.compare import read_episode_stats
 
 
 def episode_table(episodes_dir: Path, dataset: str, split: str) -> pd.DataFrame:
@@ -34,10 +34,11 @@ def episode_table(episodes_dir: Path, dataset: str, split: str) -> pd.DataFrame:
 
 
 def read_stats(path: Path) -> dict[str, Mapping[str, Any]]:
-    """Per-episode stats {episode id: {success, path_length, ...}} of one evaluation (error naming the file)."""
+    """Per-episode stats {episode id: {success, path_length, ...}} of one evaluation (training.compare's reader, which
+    names the file and field of a bad record), with a hint when the evaluation was never run."""
     if not path.exists():
         raise FileNotFoundError(f"{path}: no per-episode stats (evaluate the run on this split first)")
-    return json.loads(path.read_text())
+    return read_episode_stats(path)
 
 
 def paired(lang: np.ndarray, blind: np.ndarray, seed: int = 0) -> str:
@@ -78,7 +79,7 @@ def main() -> None:
     print(f"{args.dataset} {args.split}, {len(table)} episodes: {args.language} against {args.blind}")
     print("all, SR:", paired(table["lang"].to_numpy(), table["blind"].to_numpy()))
     ndtw = [np.array([float(stats[e]["ndtw"]) for e in table.index]) for stats in (lang, blind)]
-    print("all, nDTW:", paired(*ndtw).replace("SR ", ""))
+    print("all, nDTW:", paired(*ndtw))
     for column in ("geodesic_m", "words"):
         print()
         print(breakdown(table, column).to_string(index=False))

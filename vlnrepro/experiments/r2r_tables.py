@@ -97,9 +97,10 @@ def _time_table(times: Mapping[str, Mapping[str, float]], rows: Sequence[Row], t
             for r in rows}
 
 
-def _timed_elsewhere(claims: Sequence[Claim], timed_runs: Mapping[str, str], seed: int) -> list[Claim]:
-    """The Time claims' details name the runs timed when those are not the table's own (another seed of each row)."""
-    other = {r: run for r, run in sorted(timed_runs.items()) if not run.endswith(f"-s{int(seed)}")}
+def _timed_elsewhere(claims: Sequence[Claim], timed_runs: Mapping[str, str], rows: Sequence[Row], seed: int) -> list[Claim]:
+    """The Time claims' details name the runs timed when those are not the rows' own (another seed of each row)."""
+    own = {r.row: r.run_id(seed) for r in rows}
+    other = {r: run for r, run in sorted(timed_runs.items()) if run != own.get(r)}
     if not other:
         return list(claims)
     note = "; timed on other runs of the same specs: " + ", ".join(f"#{r} {run}" for r, run in other.items())
@@ -236,7 +237,7 @@ def flagged_table(spec: FlaggedTable, profile: str, output_dir: str | Path, seed
                           spec.flag_names, spec.rows)
     unseen = {r.row: evals[(r.row, "val_unseen")] for r in chosen}
     claims, missing = spec.claims(unseen, times, seed)
-    claims = _timed_elsewhere(claims, timed_runs, seed)
+    claims = _timed_elsewhere(claims, timed_runs, chosen, seed)
     sc, sm = sanity_claims(unseen, chosen, spec.prefix, seed)
     untimed = [f"Time of row {r}: {why}" for r, why in getattr(runner, "untimed", {}).items()]
     if time_episodes < 0:
