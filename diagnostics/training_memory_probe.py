@@ -11,6 +11,9 @@ process only, to run under `torch.utils.checkpoint` (non-reentrant, RNG state sa
 recomputes each decision's activations instead of keeping them. `--compare` runs every batch twice from the same
 weights and random states, plain and checkpointed, and prints the loss and the largest gradient difference between
 the two (peak memory is one number per process, so compare the two modes' memory with two runs of the probe).
+`--offload DIR` runs each batch under `vlnrepro.training.offload.offload_activations(DIR)` (what `train
+--offload-activations DIR` does): large activations saved for backward go to files instead of memory; with
+`--compare` the second mode is this one instead of checkpointing, and the line adds what was written.
 `--no-stop` (low-level spaces) pushes the STOP logit down by 30 so that the episodes run to the action cap: the
 batch that the OOM killer met, measured directly.
 
@@ -18,6 +21,7 @@ batch that the OOM killer met, measured directly.
     python diagnostics/training_memory_probe.py --agent vlnbert --actions lowlevel --ratio 0.75 --batches 2 --checkpoint
     python diagnostics/training_memory_probe.py --agent vlnbert --actions lowlevel --ratio 0.75 --compare
     python diagnostics/training_memory_probe.py --agent vlnbert --actions lowlevel --ratio 0 --no-stop --checkpoint
+    python diagnostics/training_memory_probe.py --agent vlnbert --actions lowlevel --ratio 0.75 --compare --offload /tmp/act
 """
 
 from __future__ import annotations
@@ -26,6 +30,7 @@ import argparse
 import json
 import resource
 import time
+from contextlib import nullcontext
 from pathlib import Path
 
 import numpy as np
@@ -37,6 +42,7 @@ from vlnrepro.agents.types import LOWLEVEL
 from vlnrepro.config import PROFILES, load_profile
 from vlnrepro.training.cli import cache_dir
 from vlnrepro.training.engine import BatchConfig, run_batch
+from vlnrepro.training.offload import offload_activations
 from vlnrepro.training.trainer import build_run_policy, run_spec, tokens_kind
 from vlnrepro.training.world import World
 
@@ -96,10 +102,11 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--checkpoint", action="store_true", help="activation checkpointing of the per-decision step")
     ap.add_argument("--no-stop", action="store_true", help="low-level: lower STOP so that episodes run to the action cap")
-    ap.add_argument("--compare", action="store_true", help="each batch plain and checkpointed: loss and gradient difference")
+    ap.add_argument("--compare", action="store_true", help="each batch plain and checkpointed (or offloaded): loss and gradient difference")
+    ap.add_argument("--offload", default=None, help="a folder: activations saved for backward go to files there")
     args = ap.parse_args()
-    if args.checkpoint and args.compare:
-        ap.error("--compare runs both modes itself; leave out --checkpoint")
+    if args.checkpoint and (args.compare or args.offload):
+        ap.error("--checkpoint goes alone: --compare runs both modes itself, --offload is the other memory strategy")
 
     profile = load_profile(args.profile)
     spec = run_spec(profile, args.dataset, args.agent, args.actions, seed=args.seed)
@@ -120,44 +127,63 @@ def main() -> None:
     for b in range(args.batches):
         batch = [tasks[i] for i in order[b * args.episodes:(b + 1) * args.episodes]]
         if args.compare:
-            print(json.dumps({"run": spec.run_id, "batch": b, **compare_modes(batch, space, world, spec, args.ratio, roll, policy, predictor)}), flush=True)
+            print(json.dumps({"run": spec.run_id, "batch": b, **compare_modes(batch, space, world, spec, args.ratio, roll, policy, predictor,
+                                                                                args.offload)}), flush=True)
             continue
         before, t0 = rss_gib(), time.perf_counter()
-        loss, outcomes = run_batch(batch, space, world, BatchConfig("network", True, args.ratio, spec.dataset), roll, policy, predictor)
-        if loss is not None:
-            loss.backward()
+        with (offload_activations(args.offload) if args.offload else nullcontext()) as off:
+            loss, outcomes = run_batch(batch, space, world, BatchConfig("network", True, args.ratio, spec.dataset), roll, policy, predictor)
+            if loss is not None:
+                loss.backward()
         policy.zero_grad(set_to_none=True)
-        print(json.dumps({"run": spec.run_id, "batch": b, "episodes": len(batch), "ratio": args.ratio, "checkpoint": args.checkpoint, "no_stop": args.no_stop,
+        print(json.dumps({"run": spec.run_id, "batch": b, "episodes": len(batch), "ratio": args.ratio, "checkpoint": args.checkpoint,
+                          "offload": _offload_fields(off), "no_stop": args.no_stop,
                           "decisions": int(sum(o.stats["decisions"] for o in outcomes)),
                           "longest": int(max(o.stats["decisions"] for o in outcomes)),
                           "rss_before_gib": round(before, 2), "peak_gib": round(peak_gib(), 2),
                           "seconds": round(time.perf_counter() - t0, 1)}), flush=True)
 
 
-def compare_modes(batch, space, world, spec, ratio: float, roll: np.random.Generator, policy, predictor) -> dict:
-    """One batch plain, then again checkpointed from the same weights and random states: loss, gradients, seconds."""
+def _offload_fields(stats) -> dict | None:
+    """An offloading context's counts for the JSON line (None without one)."""
+    if stats is None:
+        return None
+    gib = 2**30
+    return {"written": stats.written, "written_gib": round(stats.written_bytes / gib, 3), "peak_disk_gib": round(stats.peak_disk_bytes / gib, 3),
+            "kept": stats.kept}
+
+
+def compare_modes(batch, space, world, spec, ratio: float, roll: np.random.Generator, policy, predictor, offload: str | None = None) -> dict:
+    """One batch plain, then again checkpointed (or offloaded to files under `offload`) from the same weights and
+    random states: loss, gradients, seconds."""
     weights = {k: v.clone() for k, v in policy.state_dict().items()}
     roll_state, torch_state = roll.bit_generator.state, torch.get_rng_state()
+    other = "offload" if offload else "checkpoint"
     out: dict = {"episodes": len(batch), "ratio": ratio}
     grads = {}
-    for mode in ("plain", "checkpoint"):
+    for mode in ("plain", other):
         policy.load_state_dict(weights)
         roll.bit_generator.state = roll_state
         torch.set_rng_state(torch_state)
         if mode == "checkpoint":
             patch_checkpointing(policy)
         t0 = time.perf_counter()
-        loss, outcomes = run_batch(batch, space, world, BatchConfig("network", True, ratio, spec.dataset), roll, policy, predictor)
-        loss.backward()
+        with (offload_activations(offload) if mode == "offload" else nullcontext()) as off:
+            loss, outcomes = run_batch(batch, space, world, BatchConfig("network", True, ratio, spec.dataset), roll, policy, predictor)
+            loss.backward()
         out[f"{mode}_seconds"] = round(time.perf_counter() - t0, 1)
         out[f"{mode}_loss"] = float(loss.detach())
         out[f"{mode}_decisions"] = int(sum(o.stats["decisions"] for o in outcomes))
+        if off is not None:
+            out["offload"] = _offload_fields(off)
         grads[mode] = gradients(policy)
         policy.zero_grad(set_to_none=True)
-    del policy._step  # back to the class's plain step for the next batch
-    plain, ckpt = grads["plain"], grads["checkpoint"]
+    if other == "checkpoint":
+        del policy._step  # back to the class's plain step for the next batch
+    plain, ckpt = grads["plain"], grads[other]
     out["same_parameters_with_grad"] = sorted(plain) == sorted(ckpt)
     out["max_abs_grad_diff"] = max(float((plain[n] - ckpt[n]).abs().max()) for n in plain)
+    out["identical_gradients"] = all(torch.equal(plain[n], ckpt[n]) for n in plain)
     out["max_abs_grad"] = max(float(g.abs().max()) for g in plain.values())
     return out
 

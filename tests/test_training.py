@@ -315,3 +315,21 @@ def test_benchmark_evaluate_of_a_run_builds_the_runs_own_world(tmp_path, monkeyp
     (run / "spec.json").write_text('{"dataset": "rxr", "nonsense": 1}')
     with pytest.raises(ValueError, match="spec.json"):
         cli.evaluate_benchmark(argparse.Namespace(**args))
+
+
+def test_offloaded_activations_train_the_same_run(world, tmp_path) -> None:
+    from vlnrepro.training.offload import offload_activations
+
+    s = spec(agent="vlnbert")
+    plain = trainer.train(s, tmp_path / "plain", world, progress=False)
+    with offload_activations(tmp_path / "act", min_bytes=0) as stats:
+        off = trainer.train(s, tmp_path / "off", world, progress=False)
+    assert stats.written > 0  # the run really went through the files
+    part = trainer.train(s, tmp_path / "mixed", world, progress=False, stop_after=1)  # a plain start, resumed offloaded
+    with offload_activations(tmp_path / "act", min_bytes=0):
+        mixed = trainer.train(s, tmp_path / "mixed", world, progress=False)
+    assert part["epochs_done"] == 1
+    strip = lambda log: [{k: v for k, v in r.items() if k != "seconds"} for r in log]  # noqa: E731
+    assert strip(plain["log"]) == strip(off["log"]) == strip(mixed["log"])
+    a, b, c = (torch.load(tmp_path / d / "last.pt", weights_only=True)["model"] for d in ("plain", "off", "mixed"))
+    assert all(torch.equal(a[k], b[k]) and torch.equal(a[k], c[k]) for k in a)

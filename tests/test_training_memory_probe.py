@@ -5,36 +5,10 @@ from __future__ import annotations
 import dataclasses
 
 import torch
-import torch.nn.functional as F
+from policy_unroll import B, CFG, L, grads as _grads, unroll_loss as _unroll_loss
 
-from vlnrepro.agents.networks import PolicyConfig, build_policy
+from vlnrepro.agents.networks import build_policy
 from vlnrepro.agents.types import LOWLEVEL, N_VIEWS
-
-CFG = PolicyConfig(vocab_size=30, rgb_dim=6, depth_dim=4, modality_dim=8, word_embedding_dim=8, hidden_dim=16,
-                   action_dim=8, dropout=0.3)  # dropout on: the recomputation must replay the same masks
-B, L, T = 3, 7, 4
-
-
-def _unroll_loss(policy, seed: int) -> torch.Tensor:
-    """T decisions of a fixed random batch, state carried, cross-entropy summed (dropout draws from `seed`)."""
-    g = torch.Generator().manual_seed(1)
-    tokens = torch.randint(1000, 2000, (B, L), generator=g)
-    mask = torch.ones(B, L, dtype=torch.bool)
-    torch.manual_seed(seed)
-    ctx = policy.encode_instruction(tokens, mask)
-    state, prev = policy.initial_state(B), torch.zeros(B, dtype=torch.long)
-    loss = torch.zeros(())
-    for _ in range(T):
-        views = torch.rand(B, N_VIEWS, CFG.view_dim, generator=g)
-        logits, state = policy.act(ctx, state, views, None, None, prev, torch.ones(B, dtype=torch.bool))[:2]
-        target = torch.randint(0, logits.shape[1], (B,), generator=g)
-        loss = loss + F.cross_entropy(logits, target)
-        prev = target
-    return loss
-
-
-def _grads(policy) -> dict[str, torch.Tensor]:
-    return {n: p.grad.clone() for n, p in policy.named_parameters() if p.grad is not None}
 
 
 def test_checkpointed_step_gives_the_same_loss_and_gradients(diagnostic) -> None:

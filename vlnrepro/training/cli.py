@@ -34,13 +34,18 @@ def add_train(sub: argparse._SubParsersAction) -> None:
                     help="no-language: instruction-blind; sliding: the RxR agent with sliding on (Table A2)")
     tr.add_argument("--seed", type=int, default=0)
     tr.add_argument("--epochs", type=int, default=None, help="override the profile's epochs")
+    tr.add_argument("--offload-activations", default=None, metavar="DIR",
+                    help="keep large activations saved for backward in files under DIR instead of memory (the same numbers, "
+                         "bit for bit; for long unrolls that do not fit: vlnrepro.training.offload)")
 
 
 def train_command(args: argparse.Namespace) -> dict[str, Any]:
     """Train one run into results/<profile>/runs/<run_id>/ (under torchrun: one process of a data-parallel group)."""
+    from contextlib import nullcontext
     from dataclasses import replace
 
     from vlnrepro.training import distributed
+    from vlnrepro.training.offload import offload_activations
     from vlnrepro.training.trainer import run_spec, train
 
     group = distributed.init_from_env()
@@ -53,7 +58,8 @@ def train_command(args: argparse.Namespace) -> dict[str, Any]:
         from dataclasses import asdict
 
         record_training(out, result_files.spec_digest(asdict(spec)), group.size)
-    result = train(spec, out, world, progress=group.writer)
+    with offload_activations(args.offload_activations) if args.offload_activations else nullcontext():
+        result = train(spec, out, world, progress=group.writer)
     if group.writer:
         print(f"{spec.run_id}: {out} ({result.get('epochs_done')} epochs, best epoch {result.get('best_epoch')})"
               + (f" on {group.size} processes" if group.size > 1 else ""))

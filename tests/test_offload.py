@@ -1,0 +1,79 @@
+"""Activations offloaded to disk during training (vlnrepro.training.offload): the same loss and gradients, bit for bit."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from policy_unroll import CFG, grads, unroll_loss
+
+from vlnrepro.agents.networks import build_policy
+from vlnrepro.agents.types import LOWLEVEL
+from vlnrepro.training.offload import _OnDisk, OffloadStats, offload_activations
+
+
+def _pair():
+    """Two VLN-BERT low-level policies with the same weights, in training mode (dropout on)."""
+    torch.manual_seed(0)
+    a = build_policy("vlnbert", LOWLEVEL, CFG).train()
+    b = build_policy("vlnbert", LOWLEVEL, CFG).train()
+    b.load_state_dict(a.state_dict())
+    return a, b
+
+
+def test_offloaded_backward_gives_identical_loss_and_gradients(tmp_path) -> None:
+    plain, off = _pair()
+    a = unroll_loss(plain, seed=5)
+    a.backward()
+    with offload_activations(tmp_path, min_bytes=0) as stats:
+        b = unroll_loss(off, seed=5)
+        assert any(tmp_path.rglob("*.bin"))  # activations really are in files before backward
+        b.backward()
+    assert stats.written > 0 and stats.written_bytes > 0
+    assert torch.equal(a.detach(), b.detach())
+    ga, gb = grads(plain), grads(off)
+    assert sorted(ga) == sorted(gb) and ga
+    for name in ga:
+        assert torch.equal(ga[name], gb[name]), name
+    c = unroll_loss(plain, seed=6)  # another dropout draw changes the loss: the equality above can fail
+    assert not torch.equal(a.detach(), c.detach())
+
+
+def test_files_go_when_backward_is_done_and_the_folder_at_exit(tmp_path) -> None:
+    _, off = _pair()
+    with offload_activations(tmp_path, min_bytes=0) as stats:
+        loss = unroll_loss(off, seed=1)
+        assert stats.disk_bytes > 0
+        loss.backward()
+        del loss
+        assert stats.disk_bytes == 0 and stats.peak_disk_bytes > 0
+        assert not any(tmp_path.rglob("*.bin"))
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_parameters_and_small_tensors_stay_in_memory(tmp_path) -> None:
+    w = torch.randn(300, 300, requires_grad=True)  # a leaf: 360 kB
+    x = torch.randn(8, 300, requires_grad=True)
+    with offload_activations(tmp_path) as stats:  # the default threshold (64 kB)
+        h = torch.tanh(x @ w)  # saves x and w (leaves, kept) and tanh's 9.6 kB output (small, kept)
+        big = torch.exp(torch.randn(300, 300) @ w)  # a 360 kB activation: written
+        assert stats.written == 1 and stats.kept >= 3
+        (h.sum() + big.sum()).backward()
+    assert w.grad is not None
+
+
+def test_backward_after_the_block_is_a_clear_error(tmp_path) -> None:
+    w = torch.randn(300, 300, requires_grad=True)
+    with offload_activations(tmp_path):
+        big = torch.exp(torch.randn(300, 300) @ w)
+    with pytest.raises(RuntimeError, match="inside offload_activations"):
+        big.sum().backward()
+
+
+def test_a_strided_view_comes_back_with_its_strides(tmp_path) -> None:
+    base = torch.arange(60, dtype=torch.float32).reshape(6, 10)
+    view = base.t()[2:7:2]  # non-contiguous, with a storage offset
+    handle = _OnDisk(tmp_path / "v.bin", view, view.untyped_storage().nbytes(), OffloadStats())
+    back = handle.load()
+    assert torch.equal(back, view) and back.stride() == view.stride() and back.storage_offset() == view.storage_offset()
+    del handle
+    assert not (tmp_path / "v.bin").exists()

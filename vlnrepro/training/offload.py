@@ -1,0 +1,109 @@
+"""Training activations kept on disk instead of in memory, bit for bit: a runtime memory strategy, not part of a run.
+
+The trainer runs one backward per batch, so autograd keeps every decision's activations until then; a VLN-BERT
+low-level batch near the 500-action cap needs more memory than two processes have on a 24 GiB machine (REPRODUCE.md,
+Table 4 row 10). Under `offload_activations(folder)` every tensor autograd saves for backward that is large, dense
+and not a leaf (activations, not parameters, inputs or frozen features) is written to a file as the raw bytes of its
+storage and read back, with the same strides and offset, when backward needs it; the file goes when autograd drops it.
+The backward pass therefore reads the same bytes it would have kept, so losses and gradients are identical (tests
+check it with dropout on), and only memory and time change. Nothing about it enters a run's spec or cache key: the
+trainer does not import this module (`train --offload-activations DIR` installs it around the trainer's call).
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterator
+
+import numpy as np
+import torch
+
+MIN_BYTES = 64 * 1024  # smaller saved tensors stay in memory (their files would cost more than they save)
+
+
+@dataclass
+class OffloadStats:
+    """What one offloading context did: tensors and bytes written to disk and kept in memory."""
+
+    written: int = 0
+    written_bytes: int = 0
+    kept: int = 0
+    kept_bytes: int = 0
+    peak_disk_bytes: int = 0
+    disk_bytes: int = field(default=0, repr=False)
+
+
+class _OnDisk:
+    """A saved tensor's storage in a file (removed when autograd drops the handle)."""
+
+    def __init__(self, path: Path, t: torch.Tensor, nbytes: int, stats: OffloadStats) -> None:
+        """Write t's whole storage (so that views keep their strides and offset) to path."""
+        self.path, self.dtype, self.nbytes, self.stats = path, t.dtype, nbytes, stats
+        self.size, self.stride, self.offset = tuple(t.size()), tuple(t.stride()), t.storage_offset()
+        raw = torch.empty(0, dtype=torch.uint8).set_(t.untyped_storage())
+        raw.numpy().tofile(path)
+        stats.disk_bytes += nbytes
+        stats.peak_disk_bytes = max(stats.peak_disk_bytes, stats.disk_bytes)
+
+    def load(self) -> torch.Tensor:
+        """The tensor as it was saved: same dtype, values, size, stride and storage offset."""
+        try:
+            raw = np.fromfile(self.path, dtype=np.uint8)
+        except FileNotFoundError as exc:
+            raise RuntimeError(f"{self.path}: an offloaded activation is gone; run backward inside offload_activations "
+                               "(its folder is removed when the block ends)") from exc
+        flat = torch.from_numpy(raw).view(self.dtype)
+        return torch.as_strided(flat, self.size, self.stride, self.offset)
+
+    def __del__(self) -> None:
+        """Remove the file (autograd has freed this saved tensor)."""
+        try:
+            os.unlink(self.path)
+            self.stats.disk_bytes -= self.nbytes
+        except (OSError, AttributeError):
+            pass
+
+
+def _stays(t: torch.Tensor, min_bytes: int) -> bool:
+    """Whether a saved tensor stays in memory: small, not strided-dense, or a leaf (or a view of one: parameters,
+    inputs, frozen features are held elsewhere anyway, so a file would only copy them)."""
+    base = t._base if t._base is not None else t
+    return (t.layout != torch.strided or t.device.type != "cpu" or base.is_leaf
+            or t.untyped_storage().nbytes() < min_bytes)
+
+
+@contextmanager
+def offload_activations(folder: str | Path, min_bytes: int = MIN_BYTES) -> Iterator[OffloadStats]:
+    """Within the block, large non-leaf tensors saved for backward live in files under a fresh subfolder of
+    folder (deleted at exit, leftovers of a killed process included only if it is the same subfolder)."""
+    root = Path(folder)
+    root.mkdir(parents=True, exist_ok=True)
+    work = Path(tempfile.mkdtemp(prefix="activations-", dir=root))
+    stats = OffloadStats()
+    counter = iter(range(1 << 62))
+
+    def pack(t: torch.Tensor) -> Any:
+        """A file handle for a large activation, the tensor itself otherwise."""
+        nbytes = t.untyped_storage().nbytes()
+        if _stays(t, min_bytes):
+            stats.kept += 1
+            stats.kept_bytes += nbytes
+            return t
+        stats.written += 1
+        stats.written_bytes += nbytes
+        return _OnDisk(work / f"{next(counter)}.bin", t, nbytes, stats)
+
+    def unpack(obj: Any) -> torch.Tensor:
+        """The saved tensor back (read from its file where it was written)."""
+        return obj.load() if isinstance(obj, _OnDisk) else obj
+
+    try:
+        with torch.autograd.graph.saved_tensors_hooks(pack, unpack):
+            yield stats
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
