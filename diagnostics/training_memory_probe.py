@@ -149,7 +149,7 @@ def _offload_fields(stats) -> dict | None:
     if stats is None:
         return None
     gib = 2**30
-    return {"written": stats.written, "written_gib": round(stats.written_bytes / gib, 3), "peak_disk_gib": round(stats.peak_disk_bytes / gib, 3),
+    return {"held": stats.held, "written": stats.written, "written_gib": round(stats.written_bytes / gib, 3), "peak_disk_gib": round(stats.peak_disk_bytes / gib, 3),
             "kept": stats.kept}
 
 

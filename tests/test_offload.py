@@ -77,3 +77,24 @@ def test_a_strided_view_comes_back_with_its_strides(tmp_path) -> None:
     assert torch.equal(back, view) and back.stride() == view.stride() and back.storage_offset() == view.storage_offset()
     del handle
     assert not (tmp_path / "v.bin").exists()
+
+
+def test_a_budget_holds_activations_in_memory_and_spills_the_rest(tmp_path) -> None:
+    w = torch.randn(300, 300, requires_grad=True)
+    size = 300 * 300 * 4
+    with offload_activations(tmp_path, memory_budget=2 * size) as stats:
+        outs = [torch.exp(torch.randn(300, 300) @ w) for _ in range(5)]  # each exp saves its 360 kB output
+        assert stats.held == 2 and stats.written == 3
+        assert stats.memory_bytes == 2 * size and stats.disk_bytes == 3 * size
+        sum(o.sum() for o in outs).backward()
+        del outs
+        assert stats.memory_bytes == 0 and stats.disk_bytes == 0 and stats.peak_memory_bytes == 2 * size
+    torch.manual_seed(0)
+    xs = [torch.randn(300, 300) for _ in range(3)]
+    grads_by_budget = []
+    for budget in (0, size, 10 * size):
+        v = w.detach().clone().requires_grad_(True)
+        with offload_activations(tmp_path, memory_budget=budget):
+            sum(torch.exp(x @ v).sum() for x in xs).backward()
+        grads_by_budget.append(v.grad)
+    assert torch.equal(grads_by_budget[0], grads_by_budget[1]) and torch.equal(grads_by_budget[0], grads_by_budget[2])

@@ -37,6 +37,8 @@ def add_train(sub: argparse._SubParsersAction) -> None:
     tr.add_argument("--offload-activations", default=None, metavar="DIR",
                     help="keep large activations saved for backward in files under DIR instead of memory (the same numbers, "
                          "bit for bit; for long unrolls that do not fit: vlnrepro.training.offload)")
+    tr.add_argument("--activation-memory", type=float, default=4.0, metavar="GIB",
+                    help="with --offload-activations: activations up to this many GiB per process stay in memory (default 4)")
 
 
 def train_command(args: argparse.Namespace) -> dict[str, Any]:
@@ -58,7 +60,8 @@ def train_command(args: argparse.Namespace) -> dict[str, Any]:
         from dataclasses import asdict
 
         record_training(out, result_files.spec_digest(asdict(spec)), group.size)
-    with offload_activations(args.offload_activations) if args.offload_activations else nullcontext():
+    budget = int(float(args.activation_memory) * 2**30)
+    with offload_activations(args.offload_activations, budget) if args.offload_activations else nullcontext():
         result = train(spec, out, world, progress=group.writer)
     if group.writer:
         print(f"{spec.run_id}: {out} ({result.get('epochs_done')} epochs, best epoch {result.get('best_epoch')})"

@@ -2,9 +2,11 @@
 
 The trainer runs one backward per batch, so autograd keeps every decision's activations until then; a VLN-BERT
 low-level batch near the 500-action cap needs more memory than two processes have on a 24 GiB machine (REPRODUCE.md,
-Table 4 row 10). Under `offload_activations(folder)` every tensor autograd saves for backward that is large, dense
-and not a leaf (activations, not parameters, inputs or frozen features) is written to a file as the raw bytes of its
-storage and read back, with the same strides and offset, when backward needs it; the file goes when autograd drops it.
+Table 4 row 10). Under `offload_activations(folder, memory_budget)` the tensors autograd saves for backward that are
+large, dense and not leaves (activations, not parameters, inputs or frozen features) stay in memory while they add up
+to at most `memory_budget` bytes; beyond it each one is written to a file as the raw bytes of its storage and read
+back, with the same strides and offset, when backward needs it; the file goes when autograd drops it. So short
+unrolls never touch the disk and long ones spill only what does not fit.
 The backward pass therefore reads the same bytes it would have kept, so losses and gradients are identical (tests
 check it with dropout on), and only memory and time change. Nothing about it enters a run's spec or cache key: the
 trainer does not import this module (`train --offload-activations DIR` installs it around the trainer's call).
@@ -28,14 +30,33 @@ MIN_BYTES = 64 * 1024  # smaller saved tensors stay in memory (their files would
 
 @dataclass
 class OffloadStats:
-    """What one offloading context did: tensors and bytes written to disk and kept in memory."""
+    """What one offloading context did: activations held in memory (under the budget) and written to disk, and
+    the other saved tensors (leaves, small ones) kept as they are; storages shared by views count once per save."""
 
+    held: int = 0
     written: int = 0
     written_bytes: int = 0
     kept: int = 0
-    kept_bytes: int = 0
+    peak_memory_bytes: int = 0
     peak_disk_bytes: int = 0
+    memory_bytes: int = field(default=0, repr=False)
     disk_bytes: int = field(default=0, repr=False)
+
+
+class _InMemory:
+    """An activation held in memory under the budget (its bytes leave the count when autograd drops it)."""
+
+    __slots__ = ("t", "nbytes", "stats")
+
+    def __init__(self, t: torch.Tensor, nbytes: int, stats: OffloadStats) -> None:
+        """Hold t and count its storage against the budget."""
+        self.t, self.nbytes, self.stats = t, nbytes, stats
+        stats.memory_bytes += nbytes
+        stats.peak_memory_bytes = max(stats.peak_memory_bytes, stats.memory_bytes)
+
+    def __del__(self) -> None:
+        """Give its bytes back to the budget."""
+        self.stats.memory_bytes -= self.nbytes
 
 
 class _OnDisk:
@@ -78,9 +99,9 @@ def _stays(t: torch.Tensor, min_bytes: int) -> bool:
 
 
 @contextmanager
-def offload_activations(folder: str | Path, min_bytes: int = MIN_BYTES) -> Iterator[OffloadStats]:
-    """Within the block, large non-leaf tensors saved for backward live in files under a fresh subfolder of
-    folder (deleted at exit, leftovers of a killed process included only if it is the same subfolder)."""
+def offload_activations(folder: str | Path, memory_budget: int = 0, min_bytes: int = MIN_BYTES) -> Iterator[OffloadStats]:
+    """Within the block, large non-leaf tensors saved for backward beyond memory_budget bytes (0: all of them) live
+    in files under a fresh subfolder of folder, which is removed when the block ends (backward must run inside)."""
     root = Path(folder)
     root.mkdir(parents=True, exist_ok=True)
     work = Path(tempfile.mkdtemp(prefix="activations-", dir=root))
@@ -88,19 +109,23 @@ def offload_activations(folder: str | Path, min_bytes: int = MIN_BYTES) -> Itera
     counter = iter(range(1 << 62))
 
     def pack(t: torch.Tensor) -> Any:
-        """A file handle for a large activation, the tensor itself otherwise."""
-        nbytes = t.untyped_storage().nbytes()
+        """The tensor itself (leaves, small ones), a held activation under the budget, or a file beyond it."""
         if _stays(t, min_bytes):
             stats.kept += 1
-            stats.kept_bytes += nbytes
             return t
+        nbytes = t.untyped_storage().nbytes()
+        if stats.memory_bytes + nbytes <= memory_budget:
+            stats.held += 1
+            return _InMemory(t, nbytes, stats)
         stats.written += 1
         stats.written_bytes += nbytes
         return _OnDisk(work / f"{next(counter)}.bin", t, nbytes, stats)
 
     def unpack(obj: Any) -> torch.Tensor:
         """The saved tensor back (read from its file where it was written)."""
-        return obj.load() if isinstance(obj, _OnDisk) else obj
+        if isinstance(obj, _OnDisk):
+            return obj.load()
+        return obj.t if isinstance(obj, _InMemory) else obj
 
     try:
         with torch.autograd.graph.saved_tensors_hooks(pack, unpack):
