@@ -79,6 +79,7 @@ def main() -> None:
           f"({disk.written} files, {disk.written_bytes / 2**20:.0f} MiB), half the activations in memory {half_s:.2f} s "
           f"({half.held} held, {half.written} written)")
     print(f"BENCH offload_activation_mib_per_decision={per_decision / 2**20:.1f} MiB")
+    print(f"BENCH offload_small_kept_mib_per_decision={disk.kept_small_bytes / decisions / 2**20:.2f} MiB")
     print(f"BENCH offload_time_ratio_disk_vs_plain={disk_s / plain_s:.2f} x")
     print(f"BENCH offload_time_ratio_half_budget_vs_plain={half_s / plain_s:.2f} x")
     print(f"BENCH offload_identical_gradients={int(same)} bool")

@@ -150,7 +150,7 @@ def _offload_fields(stats) -> dict | None:
         return None
     gib = 2**30
     return {"held": stats.held, "written": stats.written, "written_gib": round(stats.written_bytes / gib, 3), "peak_disk_gib": round(stats.peak_disk_bytes / gib, 3),
-            "kept": stats.kept}
+            "kept": stats.kept, "kept_small_gib": round(stats.kept_small_bytes / gib, 3)}
 
 
 def compare_modes(batch, space, world, spec, ratio: float, roll: np.random.Generator, policy, predictor, offload: str | None = None) -> dict:

@@ -3,7 +3,7 @@
 The trainer runs one backward per batch, so autograd keeps every decision's activations until then; a VLN-BERT
 low-level batch near the 500-action cap needs more memory than two processes have on a 24 GiB machine (REPRODUCE.md,
 Table 4 row 10). Under `offload_activations(folder, memory_budget)` the tensors autograd saves for backward that are
-large, dense and not leaves (activations, not parameters, inputs or frozen features) stay in memory while they add up
+large and not parameters (activations, and the per-decision inputs and features they were computed from) stay in memory while they add up
 to at most `memory_budget` bytes; beyond it each one is written to a file as the raw bytes of its storage and read
 back, with the same strides and offset, when backward needs it; the file goes when autograd drops it. So short
 unrolls never touch the disk and long ones spill only what does not fit.
@@ -37,6 +37,7 @@ class OffloadStats:
     written: int = 0
     written_bytes: int = 0
     kept: int = 0
+    kept_small_bytes: int = 0  # saved tensors under min_bytes, left as they are
     peak_memory_bytes: int = 0
     peak_disk_bytes: int = 0
     memory_bytes: int = field(default=0, repr=False)
@@ -91,10 +92,11 @@ class _OnDisk:
 
 
 def _stays(t: torch.Tensor, min_bytes: int) -> bool:
-    """Whether a saved tensor stays in memory: small, not strided-dense, or a leaf (or a view of one: parameters,
-    inputs, frozen features are held elsewhere anyway, so a file would only copy them)."""
+    """Whether a saved tensor stays as it is: small, not strided on the CPU, or a parameter (a leaf that requires
+    grad, or a view of one: held by the model anyway, so a file would only copy it). Tensors that need no grad are
+    leaves too but are often fresh per decision (inputs, features, masks), so they count as activations."""
     base = t._base if t._base is not None else t
-    return (t.layout != torch.strided or t.device.type != "cpu" or base.is_leaf
+    return (t.layout != torch.strided or t.device.type != "cpu" or (base.is_leaf and base.requires_grad)
             or t.untyped_storage().nbytes() < min_bytes)
 
 
@@ -112,6 +114,9 @@ def offload_activations(folder: str | Path, memory_budget: int = 0, min_bytes: i
         """The tensor itself (leaves, small ones), a held activation under the budget, or a file beyond it."""
         if _stays(t, min_bytes):
             stats.kept += 1
+            base = t._base if t._base is not None else t
+            if not (base.is_leaf and base.requires_grad):
+                stats.kept_small_bytes += t.untyped_storage().nbytes()
             return t
         nbytes = t.untyped_storage().nbytes()
         if stats.memory_bytes + nbytes <= memory_budget:
