@@ -54,9 +54,9 @@ def test_parameters_and_small_tensors_stay_in_memory(tmp_path) -> None:
     w = torch.randn(300, 300, requires_grad=True)  # a leaf: 360 kB
     x = torch.randn(8, 300, requires_grad=True)
     with offload_activations(tmp_path) as stats:  # the default threshold (64 kB)
-        h = torch.tanh(x @ w)  # saves x and w (leaves, kept) and tanh's 9.6 kB output (small, kept)
-        big = torch.exp(torch.randn(300, 300) @ w)  # a 360 kB activation: written
-        assert stats.written == 1 and stats.kept >= 3
+        h = torch.tanh(x @ w)  # saves x and w (leaves that require grad, kept) and tanh's 9.6 kB output (small, kept)
+        big = torch.exp(torch.randn(300, 300) @ w)  # a fresh 360 kB input that needs no grad and exp's output: written
+        assert stats.written == 2 and stats.kept == 3 and stats.kept_small_bytes == 8 * 300 * 4
         (h.sum() + big.sum()).backward()
     assert w.grad is not None
 
@@ -83,7 +83,8 @@ def test_a_budget_holds_activations_in_memory_and_spills_the_rest(tmp_path) -> N
     w = torch.randn(300, 300, requires_grad=True)
     size = 300 * 300 * 4
     with offload_activations(tmp_path, memory_budget=2 * size) as stats:
-        outs = [torch.exp(torch.randn(300, 300) @ w) for _ in range(5)]  # each exp saves its 360 kB output
+        xs = [torch.randn(300, 300, requires_grad=True) for _ in range(5)]  # leaves: kept as they are
+        outs = [torch.exp(x @ w) for x in xs]  # each exp saves its 360 kB output
         assert stats.held == 2 and stats.written == 3
         assert stats.memory_bytes == 2 * size and stats.disk_bytes == 3 * size
         sum(o.sum() for o in outs).backward()
@@ -98,3 +99,13 @@ def test_a_budget_holds_activations_in_memory_and_spills_the_rest(tmp_path) -> N
             sum(torch.exp(x @ v).sum() for x in xs).backward()
         grads_by_budget.append(v.grad)
     assert torch.equal(grads_by_budget[0], grads_by_budget[1]) and torch.equal(grads_by_budget[0], grads_by_budget[2])
+
+
+def test_the_mmap_threshold_is_fixed_on_glibc() -> None:
+    import platform
+
+    from vlnrepro.training.offload import fix_mmap_threshold
+
+    ok = fix_mmap_threshold()
+    if platform.system() == "Linux" and platform.libc_ver()[0] == "glibc":
+        assert ok

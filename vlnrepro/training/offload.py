@@ -6,7 +6,9 @@ Table 4 row 10). Under `offload_activations(folder, memory_budget)` the tensors 
 large and not parameters (activations, and the per-decision inputs and features they were computed from) stay in memory while they add up
 to at most `memory_budget` bytes; beyond it each one is written to a file as the raw bytes of its storage and read
 back, with the same strides and offset, when backward needs it; the file goes when autograd drops it. So short
-unrolls never touch the disk and long ones spill only what does not fit.
+unrolls never touch the disk and long ones spill only what does not fit. On glibc the context also fixes malloc's
+mmap threshold (64 kB, for the rest of the process): with saved-tensor hooks the default, self-raising threshold
+let the heap fragment until each batch's peak grew by hundreds of MB (measured: REPRODUCE.md, Table 4 row 10).
 The backward pass therefore reads the same bytes it would have kept, so losses and gradients are identical (tests
 check it with dropout on), and only memory and time change. Nothing about it enters a run's spec or cache key: the
 trainer does not import this module (`train --offload-activations DIR` installs it around the trainer's call).
@@ -14,6 +16,8 @@ trainer does not import this module (`train --offload-activations DIR` installs 
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import os
 import shutil
 import tempfile
@@ -26,6 +30,19 @@ import numpy as np
 import torch
 
 MIN_BYTES = 64 * 1024  # smaller saved tensors stay in memory (their files would cost more than they save)
+MMAP_THRESHOLD = 64 * 1024  # glibc allocations from this size are mapped and unmapped, never left in the heap
+M_MMAP_THRESHOLD = -3  # mallopt's parameter number (malloc.h)
+
+
+def fix_mmap_threshold(nbytes: int = MMAP_THRESHOLD) -> bool:
+    """Fix glibc malloc's mmap threshold for this process (which also stops its dynamic raising); False where
+    the C library is not glibc or refuses."""
+    name = ctypes.util.find_library("c")
+    try:
+        libc = ctypes.CDLL(name)
+        return bool(libc.mallopt(M_MMAP_THRESHOLD, int(nbytes)))
+    except (OSError, AttributeError, TypeError):
+        return False
 
 
 @dataclass
@@ -101,9 +118,13 @@ def _stays(t: torch.Tensor, min_bytes: int) -> bool:
 
 
 @contextmanager
-def offload_activations(folder: str | Path, memory_budget: int = 0, min_bytes: int = MIN_BYTES) -> Iterator[OffloadStats]:
-    """Within the block, large non-leaf tensors saved for backward beyond memory_budget bytes (0: all of them) live
-    in files under a fresh subfolder of folder, which is removed when the block ends (backward must run inside)."""
+def offload_activations(folder: str | Path, memory_budget: int = 0, min_bytes: int = MIN_BYTES,
+                        mmap_threshold: int | None = MMAP_THRESHOLD) -> Iterator[OffloadStats]:
+    """Within the block, large non-parameter tensors saved for backward beyond memory_budget bytes (0: all of them)
+    live in files under a fresh subfolder of folder, which is removed when the block ends (backward must run
+    inside). mmap_threshold: fix_mmap_threshold's value on entry (kept after the block; None: leave malloc as it is)."""
+    if mmap_threshold is not None:
+        fix_mmap_threshold(mmap_threshold)
     root = Path(folder)
     root.mkdir(parents=True, exist_ok=True)
     work = Path(tempfile.mkdtemp(prefix="activations-", dir=root))
