@@ -51,3 +51,23 @@ def test_missing_file_exits_1(monkeypatch: pytest.MonkeyPatch, capsys: pytest.Ca
     monkeypatch.setattr(training_cli, "inference_command", missing)
     assert cli.main(COMMANDS["inference"][0]) == 1
     assert "best.pt" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("extra, message", [(["--activation-memory", "2"], "needs --offload-activations"),
+                                             (["--offload-activations", "act", "--activation-memory", "-1"], "must be >= 0")])
+def test_activation_memory_is_checked_before_anything_runs(extra: list[str], message: str, monkeypatch: pytest.MonkeyPatch,
+                                                           capsys: pytest.CaptureFixture) -> None:
+    """train's --activation-memory: a size without --offload-activations, or a negative one, is a bad argument (exit 2)."""
+    from vlnrepro.training import distributed
+
+    monkeypatch.setattr(distributed, "init_from_env", lambda: pytest.fail("the process group started before the check"))
+    assert cli.main(COMMANDS["train"][0] + extra) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_activation_budget_default_and_size() -> None:
+    import argparse
+
+    assert training_cli.activation_budget(argparse.Namespace(offload_activations="d", activation_memory=None)) == 4 * 2**30
+    assert training_cli.activation_budget(argparse.Namespace(offload_activations="d", activation_memory=0.5)) == 2**29
+    assert training_cli.activation_budget(argparse.Namespace(offload_activations=None, activation_memory=None)) == 4 * 2**30

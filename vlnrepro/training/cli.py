@@ -13,6 +13,9 @@ from vlnrepro.training.provenance import predictor_digest, record_training
 from vlnrepro.training.world import SPLITS, World
 
 
+ACTIVATION_MEMORY_GIB = 4.0  # train --offload-activations: activations held in memory per process before files
+
+
 def runs_root(profile: str) -> Path:
     """Where a profile's runs live: results/<profile>/runs/."""
     return Path("results") / profile / "runs"
@@ -37,8 +40,8 @@ def add_train(sub: argparse._SubParsersAction) -> None:
     tr.add_argument("--offload-activations", default=None, metavar="DIR",
                     help="keep large activations saved for backward in files under DIR instead of memory (the same numbers, "
                          "bit for bit; for long unrolls that do not fit: vlnrepro.training.offload)")
-    tr.add_argument("--activation-memory", type=float, default=4.0, metavar="GIB",
-                    help="with --offload-activations: activations up to this many GiB per process stay in memory (default 4)")
+    tr.add_argument("--activation-memory", type=float, default=None, metavar="GIB",
+                    help=f"with --offload-activations: activations up to this many GiB per process stay in memory (default {ACTIVATION_MEMORY_GIB:g})")
 
 
 def train_command(args: argparse.Namespace) -> dict[str, Any]:
@@ -50,6 +53,7 @@ def train_command(args: argparse.Namespace) -> dict[str, Any]:
     from vlnrepro.training.offload import offload_activations
     from vlnrepro.training.trainer import run_spec, train
 
+    budget = activation_budget(args)
     group = distributed.init_from_env()
     spec = run_spec(args.profile, args.dataset, args.agent, args.actions, args.variant, args.seed)
     if args.epochs is not None:
@@ -60,7 +64,6 @@ def train_command(args: argparse.Namespace) -> dict[str, Any]:
         from dataclasses import asdict
 
         record_training(out, result_files.spec_digest(asdict(spec)), group.size)
-    budget = int(float(args.activation_memory) * 2**30)
     with offload_activations(args.offload_activations, budget) if args.offload_activations else nullcontext():
         result = train(spec, out, world, progress=group.writer)
     if group.writer:
@@ -68,6 +71,18 @@ def train_command(args: argparse.Namespace) -> dict[str, Any]:
               + (f" on {group.size} processes" if group.size > 1 else ""))
     distributed.close(group)
     return result
+
+
+def activation_budget(args: argparse.Namespace) -> int:
+    """Bytes of activations a process holds in memory under --offload-activations (ValueError for a negative size, or
+    a size without the option)."""
+    gib = getattr(args, "activation_memory", None)
+    if gib is not None and not getattr(args, "offload_activations", None):
+        raise ValueError("--activation-memory needs --offload-activations DIR")
+    gib = ACTIVATION_MEMORY_GIB if gib is None else float(gib)
+    if not gib >= 0:
+        raise ValueError(f"--activation-memory must be >= 0 GiB, got {gib}")
+    return int(gib * 2**30)
 
 
 def evaluate_benchmark(args: argparse.Namespace) -> dict[str, Path]:
