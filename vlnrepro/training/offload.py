@@ -2,16 +2,16 @@
 
 The trainer runs one backward per batch, so autograd keeps every decision's activations until then; a VLN-BERT
 low-level batch near the 500-action cap needs more memory than two processes have on a 24 GiB machine (REPRODUCE.md,
-Table 4 row 10). Under `offload_activations(folder, memory_budget)` the tensors autograd saves for backward that are
-large and not parameters (activations, and the per-decision inputs and features they were computed from) stay in memory while they add up
-to at most `memory_budget` bytes; beyond it each one is written to a file as the raw bytes of its storage and read
-back, with the same strides and offset, when backward needs it; the file goes when autograd drops it. So short
-unrolls never touch the disk and long ones spill only what does not fit. On glibc the context also fixes malloc's
-mmap threshold (64 kB, for the rest of the process): with saved-tensor hooks the default, self-raising threshold
-let the heap fragment until each batch's peak grew by hundreds of MB (measured: REPRODUCE.md, Table 4 row 10).
-The backward pass therefore reads the same bytes it would have kept, so losses and gradients are identical (tests
-check it with dropout on), and only memory and time change. Nothing about it enters a run's spec or cache key: the
-trainer does not import this module (`train --offload-activations DIR` installs it around the trainer's call).
+"Memory without a re-key"). Under `offload_activations(folder, memory_budget)` the tensors autograd saves for
+backward that are large and not parameters (activations, and the per-decision inputs and features they come from)
+stay in memory while they add up to at most `memory_budget` bytes; beyond it each one is written to a file as the raw
+bytes of its storage and read back, with the same strides and offset, when backward needs it, and the file goes when
+autograd drops it. Short unrolls never touch the disk; long ones spill what does not fit. Backward reads the same
+bytes it would have kept, so losses and gradients are identical (tests check it with dropout on); only memory and
+time change. On glibc the context also fixes malloc's mmap threshold (64 kB, for the rest of the process): under
+saved-tensor hooks the default, self-raising threshold let the heap fragment until each batch's peak grew by
+hundreds of MB. Nothing of this enters a run's spec or cache key: the trainer does not import this module
+(`train --offload-activations DIR` installs it around the trainer's call).
 """
 
 from __future__ import annotations
@@ -48,7 +48,7 @@ def fix_mmap_threshold(nbytes: int = MMAP_THRESHOLD) -> bool:
 @dataclass
 class OffloadStats:
     """What one offloading context did: activations held in memory (under the budget) and written to disk, and
-    the other saved tensors (leaves, small ones) kept as they are; storages shared by views count once per save."""
+    the other saved tensors (parameters, small ones) kept as they are; storages shared by views count once per save."""
 
     held: int = 0
     written: int = 0
@@ -104,7 +104,7 @@ class _OnDisk:
         try:
             os.unlink(self.path)
             self.stats.disk_bytes -= self.nbytes
-        except (OSError, AttributeError):
+        except (OSError, AttributeError, TypeError):  # already gone, or the interpreter is shutting down
             pass
 
 
@@ -132,7 +132,7 @@ def offload_activations(folder: str | Path, memory_budget: int = 0, min_bytes: i
     counter = iter(range(1 << 62))
 
     def pack(t: torch.Tensor) -> Any:
-        """The tensor itself (leaves, small ones), a held activation under the budget, or a file beyond it."""
+        """The tensor itself (parameters, small ones), a held activation under the budget, or a file beyond it."""
         if _stays(t, min_bytes):
             stats.kept += 1
             base = t._base if t._base is not None else t
