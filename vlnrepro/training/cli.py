@@ -64,7 +64,8 @@ def train_command(args: argparse.Namespace) -> dict[str, Any]:
         from dataclasses import asdict
 
         record_training(out, result_files.spec_digest(asdict(spec)), group.size)
-    with offload_activations(args.offload_activations, budget) if args.offload_activations else nullcontext():
+    folder = getattr(args, "offload_activations", None)  # callers may build the Namespace without the option
+    with offload_activations(folder, budget) if folder else nullcontext():
         result = train(spec, out, world, progress=group.writer)
     if group.writer:
         print(f"{spec.run_id}: {out} ({result.get('epochs_done')} epochs, best epoch {result.get('best_epoch')})"
