@@ -162,3 +162,21 @@ def test_timing_features_render_and_encode_every_pose() -> None:
     for _ in range(3):
         cache.get_or_compute("bench_train_000", [1.0, 0.0, 2.0], 0.5, compute)
     assert len(calls) == 3 and cache.stats["misses"] == 3  # no memory, no disk
+
+
+def test_train_with_other_epochs_goes_to_its_own_folder(tmp_path, monkeypatch) -> None:
+    import argparse
+
+    from vlnrepro.training import cli, trainer
+
+    outs = []
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(cli, "World", lambda *a, **k: None)
+    monkeypatch.setattr(trainer, "train", lambda spec, out, world, progress=True: outs.append((out.name, spec.epochs)) or {"epochs_done": 0})
+    profile_epochs = trainer.run_spec("smoke", "r2r", "cma", "graph").epochs
+    for epochs in (None, profile_epochs, profile_epochs + 3):
+        cli.train_command(argparse.Namespace(profile="smoke", dataset="r2r", agent="cma", actions="graph", variant="", seed=0, epochs=epochs))
+    assert outs == [("r2r-cma-graph-s0", profile_epochs), ("r2r-cma-graph-s0", profile_epochs),
+                    (f"r2r-cma-graph-s0-e{profile_epochs + 3}", profile_epochs + 3)]
+    with pytest.raises(ValueError, match="--epochs must be >= 1"):
+        cli.train_command(argparse.Namespace(profile="smoke", dataset="r2r", agent="cma", actions="graph", variant="", seed=0, epochs=0))

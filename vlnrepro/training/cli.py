@@ -36,7 +36,9 @@ def add_train(sub: argparse._SubParsersAction) -> None:
     tr.add_argument("--variant", default="", choices=["", "no-language", "sliding"],
                     help="no-language: instruction-blind; sliding: the RxR agent with sliding on (Table A2)")
     tr.add_argument("--seed", type=int, default=0)
-    tr.add_argument("--epochs", type=int, default=None, help="override the profile's epochs")
+    tr.add_argument("--epochs", type=int, default=None,
+                    help="override the profile's epochs; another number than the profile's trains into <run_id>-e<N>/, "
+                         "outside the grid, so the grid's run of the profile's spec is left alone")
     tr.add_argument("--offload-activations", default=None, metavar="DIR",
                     help="keep large activations saved for backward in files under DIR instead of memory (the same numbers, "
                          "bit for bit; for long unrolls that do not fit: vlnrepro.training.offload)")
@@ -56,10 +58,11 @@ def train_command(args: argparse.Namespace) -> dict[str, Any]:
     budget = activation_budget(args)
     group = distributed.init_from_env()
     spec = run_spec(args.profile, args.dataset, args.agent, args.actions, args.variant, args.seed)
+    profile_epochs = spec.epochs
     if args.epochs is not None:
         spec = replace(spec, epochs=int(args.epochs))
     world = World(load_profile(args.profile), cache_dir(args.profile), 0, args.dataset, spec.observations, spec.sliding)
-    out = runs_root(args.profile) / spec.run_id
+    out = runs_root(args.profile) / run_folder(spec.run_id, spec.epochs, profile_epochs)
     if group.writer:  # which machine (re)starts this run: provenance, not part of the spec
         from dataclasses import asdict
 
@@ -72,6 +75,13 @@ def train_command(args: argparse.Namespace) -> dict[str, Any]:
               + (f" on {group.size} processes" if group.size > 1 else ""))
     distributed.close(group)
     return result
+
+
+def run_folder(run_id: str, epochs: int, profile_epochs: int) -> str:
+    """A training's folder name: the run id, with `-e<N>` when it trains another number of epochs than its profile."""
+    if epochs < 1:
+        raise ValueError(f"--epochs must be >= 1, got {epochs}")
+    return run_id if epochs == profile_epochs else f"{run_id}-e{epochs}"
 
 
 def activation_budget(args: argparse.Namespace) -> int:
