@@ -47,7 +47,8 @@ def add_train(sub: argparse._SubParsersAction) -> None:
 
 
 def train_command(args: argparse.Namespace) -> dict[str, Any]:
-    """Train one run into results/<profile>/runs/<run_id>/ (under torchrun: one process of a data-parallel group)."""
+    """Train one run into results/<profile>/runs/<run_id>/ (`<run_id>-e<N>/` for another --epochs than the profile's;
+    under torchrun: one process of a data-parallel group)."""
     from contextlib import nullcontext
     from dataclasses import replace
 
