@@ -3,7 +3,8 @@
 A batch of 4 episodes, T decisions each (random views, teacher targets), cross-entropy summed, one backward: what
 the trainer does per batch of a low-level run (Table 4 row 10). Three modes from the same weights and random state:
 plain (every activation in memory), `offload_activations(dir)` with no memory budget (every large activation
-through a file) and with a budget of half the plain run's activations (the rest spills). Prints the seconds of each,
+through a file), with a budget of half the plain run's activations (the rest spills) and with one that holds them
+all (the hooks and malloc's fixed mmap threshold without any file). Prints the seconds of each,
 the ratios against plain, the activation bytes per decision, and whether the gradients are identical (they must be:
 the files hold the same bytes). The network is untrained (same cost as a trained one); one torch thread.
 
@@ -74,14 +75,16 @@ def main() -> None:
         disk_s, disk_g, disk = timed(policy, weights, decisions, d, 0)
         per_decision = disk.written_bytes / decisions
         half_s, half_g, half = timed(policy, weights, decisions, d, disk.written_bytes // 2)
-    same = all(torch.equal(plain_g[n], disk_g[n]) and torch.equal(plain_g[n], half_g[n]) for n in plain_g)
+        held_s, held_g, _ = timed(policy, weights, decisions, d, 2 * disk.written_bytes)  # nothing spills
+    same = all(torch.equal(plain_g[n], g[n]) for g in (disk_g, half_g, held_g) for n in plain_g)
     print(f"{decisions} decisions x {B} episodes: plain {plain_s:.2f} s, all to disk {disk_s:.2f} s "
           f"({disk.written} files, {disk.written_bytes / 2**20:.0f} MiB), half the activations in memory {half_s:.2f} s "
-          f"({half.held} held, {half.written} written)")
+          f"({half.held} held, {half.written} written), all held {held_s:.2f} s")
     print(f"BENCH offload_activation_mib_per_decision={per_decision / 2**20:.1f} MiB")
     print(f"BENCH offload_small_kept_mib_per_decision={disk.kept_small_bytes / decisions / 2**20:.2f} MiB")
     print(f"BENCH offload_time_ratio_disk_vs_plain={disk_s / plain_s:.2f} x")
     print(f"BENCH offload_time_ratio_half_budget_vs_plain={half_s / plain_s:.2f} x")
+    print(f"BENCH offload_time_ratio_all_held_vs_plain={held_s / plain_s:.2f} x")
     print(f"BENCH offload_identical_gradients={int(same)} bool")
 
 
