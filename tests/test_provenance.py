@@ -53,9 +53,10 @@ def test_a_corrupt_machines_file_is_named(tmp_path) -> None:
         pv.record_training(tmp_path, spec_digest({}), 1, INFO)
 
 
-def test_provenance_is_outside_the_trainer_and_evaluation_code_versions() -> None:
-    # inside either closure, every change to this module would re-key every committed run / evaluation
-    assert "vlnrepro.training.provenance" not in set(module_closure(*TRAINER_CODE)) | set(module_closure(*EVAL_CODE))
+@pytest.mark.parametrize("module", ["vlnrepro.training.provenance", "vlnrepro.training.offload", "vlnrepro.training.cli"])
+def test_runtime_modules_are_outside_the_trainer_and_evaluation_code_versions(module: str) -> None:
+    # inside either closure, every change to these modules would re-key every committed run / evaluation
+    assert module not in set(module_closure(*TRAINER_CODE)) | set(module_closure(*EVAL_CODE))
 
 
 def _oracle_runner(tmp_path):
