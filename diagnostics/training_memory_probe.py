@@ -180,10 +180,10 @@ def compare_modes(batch, space, world, spec, ratio: float, roll: np.random.Gener
         policy.zero_grad(set_to_none=True)
     if other == "checkpoint":
         del policy._step  # back to the class's plain step for the next batch
-    plain, ckpt = grads["plain"], grads[other]
-    out["same_parameters_with_grad"] = sorted(plain) == sorted(ckpt)
-    out["max_abs_grad_diff"] = max(float((plain[n] - ckpt[n]).abs().max()) for n in plain)
-    out["identical_gradients"] = all(torch.equal(plain[n], ckpt[n]) for n in plain)
+    plain, second = grads["plain"], grads[other]
+    out["same_parameters_with_grad"] = sorted(plain) == sorted(second)
+    out["max_abs_grad_diff"] = max(float((plain[n] - second[n]).abs().max()) for n in plain)
+    out["identical_gradients"] = all(torch.equal(plain[n], second[n]) for n in plain)
     out["max_abs_grad"] = max(float(g.abs().max()) for g in plain.values())
     return out
 

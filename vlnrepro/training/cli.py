@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from contextlib import AbstractContextManager
 from pathlib import Path
 from typing import Any
 
@@ -49,14 +50,12 @@ def add_train(sub: argparse._SubParsersAction) -> None:
 def train_command(args: argparse.Namespace) -> dict[str, Any]:
     """Train one run into results/<profile>/runs/<run_id>/ (`<run_id>-e<N>/` for another --epochs than the profile's;
     under torchrun: one process of a data-parallel group)."""
-    from contextlib import nullcontext
     from dataclasses import replace
 
     from vlnrepro.training import distributed
-    from vlnrepro.training.offload import offload_activations
     from vlnrepro.training.trainer import run_spec, train
 
-    budget = activation_budget(args)
+    offload = offload_context(args)  # checked before the process group starts
     group = distributed.init_from_env()
     spec = run_spec(args.profile, args.dataset, args.agent, args.actions, args.variant, args.seed)
     profile_epochs = spec.epochs
@@ -68,8 +67,7 @@ def train_command(args: argparse.Namespace) -> dict[str, Any]:
         from dataclasses import asdict
 
         record_training(out, result_files.spec_digest(asdict(spec)), group.size)
-    folder = getattr(args, "offload_activations", None)  # callers may build the Namespace without the option
-    with offload_activations(folder, budget) if folder else nullcontext():
+    with offload:
         result = train(spec, out, world, progress=group.writer)
     if group.writer:
         print(f"{spec.run_id}: {out} ({result.get('epochs_done')} epochs, best epoch {result.get('best_epoch')})"
@@ -83,6 +81,18 @@ def run_folder(run_id: str, epochs: int, profile_epochs: int) -> str:
     if epochs < 1:
         raise ValueError(f"--epochs must be >= 1, got {epochs}")
     return run_id if epochs == profile_epochs else f"{run_id}-e{epochs}"
+
+
+def offload_context(args: argparse.Namespace) -> AbstractContextManager[Any]:
+    """The trainer's memory strategy: offload_activations under --offload-activations (validated by
+    activation_budget), nothing otherwise (also for a Namespace built without the option)."""
+    from contextlib import nullcontext
+
+    from vlnrepro.training.offload import offload_activations
+
+    budget = activation_budget(args)
+    folder = getattr(args, "offload_activations", None)
+    return offload_activations(folder, budget) if folder else nullcontext()
 
 
 def activation_budget(args: argparse.Namespace) -> int:

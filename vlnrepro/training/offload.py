@@ -108,12 +108,16 @@ class _OnDisk:
             pass
 
 
-def _stays(t: torch.Tensor, min_bytes: int) -> bool:
-    """Whether a saved tensor stays as it is: small, not strided on the CPU, or a parameter (a leaf that requires
-    grad, or a view of one: held by the model anyway, so a file would only copy it). Tensors that need no grad are
-    leaves too but are often fresh per decision (inputs, features, masks), so they count as activations."""
+def _is_parameter(t: torch.Tensor) -> bool:
+    """A leaf that requires grad, or a view of one: held by the model anyway, so a file would only copy it. Tensors
+    that need no grad are leaves too but are often fresh per decision (inputs, features, masks): activations."""
     base = t._base if t._base is not None else t
-    return (t.layout != torch.strided or t.device.type != "cpu" or (base.is_leaf and base.requires_grad)
+    return base.is_leaf and base.requires_grad
+
+
+def _stays(t: torch.Tensor, min_bytes: int) -> bool:
+    """Whether a saved tensor stays as it is: a parameter, small, or not strided on the CPU."""
+    return (t.layout != torch.strided or t.device.type != "cpu" or _is_parameter(t)
             or t.untyped_storage().nbytes() < min_bytes)
 
 
@@ -135,8 +139,7 @@ def offload_activations(folder: str | Path, memory_budget: int = 0, min_bytes: i
         """The tensor itself (parameters, small ones), a held activation under the budget, or a file beyond it."""
         if _stays(t, min_bytes):
             stats.kept += 1
-            base = t._base if t._base is not None else t
-            if not (base.is_leaf and base.requires_grad):
+            if not _is_parameter(t):
                 stats.kept_small_bytes += t.untyped_storage().nbytes()
             return t
         nbytes = t.untyped_storage().nbytes()
