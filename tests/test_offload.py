@@ -61,6 +61,15 @@ def test_parameters_and_small_tensors_stay_in_memory(tmp_path) -> None:
     assert w.grad is not None
 
 
+def test_a_sparse_saved_tensor_stays_as_it_is(tmp_path) -> None:
+    s = torch.randn(300, 300).relu().to_sparse()  # sparse: no storage to write or to count
+    x = torch.randn(300, 300, requires_grad=True)
+    with offload_activations(tmp_path, min_bytes=16) as stats:
+        torch.sparse.mm(s, x * 2).sum().backward()
+    assert stats.kept >= 1 and stats.kept_small_bytes == 0
+    assert torch.equal(x.grad, torch.sparse.sum(s, dim=0).to_dense().expand(300, 300).t() * 2)
+
+
 def test_backward_after_the_block_is_a_clear_error(tmp_path) -> None:
     w = torch.randn(300, 300, requires_grad=True)
     with offload_activations(tmp_path):

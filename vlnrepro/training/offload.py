@@ -115,10 +115,10 @@ def _is_parameter(t: torch.Tensor) -> bool:
     return base.is_leaf and base.requires_grad
 
 
-def _stays(t: torch.Tensor, min_bytes: int) -> bool:
-    """Whether a saved tensor stays as it is: a parameter, small, or not strided on the CPU."""
-    return (t.layout != torch.strided or t.device.type != "cpu" or _is_parameter(t)
-            or t.untyped_storage().nbytes() < min_bytes)
+def _passes_through(t: torch.Tensor) -> bool:
+    """Whether a saved tensor stays as it is whatever its size: a parameter, or not strided on the CPU (a sparse
+    tensor has no storage to write)."""
+    return t.layout != torch.strided or t.device.type != "cpu" or _is_parameter(t)
 
 
 @contextmanager
@@ -137,12 +137,14 @@ def offload_activations(folder: str | Path, memory_budget: int = 0, min_bytes: i
 
     def pack(t: torch.Tensor) -> Any:
         """The tensor itself (parameters, small ones), a held activation under the budget, or a file beyond it."""
-        if _stays(t, min_bytes):
+        if _passes_through(t):
             stats.kept += 1
-            if not _is_parameter(t):
-                stats.kept_small_bytes += t.untyped_storage().nbytes()
             return t
         nbytes = t.untyped_storage().nbytes()
+        if nbytes < min_bytes:
+            stats.kept += 1
+            stats.kept_small_bytes += nbytes
+            return t
         if stats.memory_bytes + nbytes <= memory_budget:
             stats.held += 1
             return _InMemory(t, nbytes, stats)
