@@ -68,6 +68,20 @@ def test_a_logged_run_without_last_pt_is_interrupted_and_starts_again(tmp_path: 
     assert "about 1.0 h of training left" in text and f"not counted, with no epoch logged yet: {started.name}" in text
 
 
+def test_the_finished_runs_logged_training_time_is_summed(tmp_path: Path) -> None:
+    for run_id, seconds in (("r2r-cma-graph-s0", [1800.0] * 4), ("rxr-cma-lowlevel-s0", [1800.0, 5400.0])):
+        _done(tmp_path, run_id, epochs=len(seconds))
+        _log(tmp_path / run_id, seconds)
+    _training(tmp_path, "rxr-cma-predictor-aug-s0", [3600.0])  # unfinished: not in the sum
+    runs = [grid.run_status(tmp_path, r, (), 18) for r in ("r2r-cma-graph-s0", "rxr-cma-lowlevel-s0", "rxr-cma-predictor-aug-s0")]
+    assert [r.hours_logged for r in runs] == pytest.approx([2.0, 2.0, 1.0])
+    assert [r.hours_at_fastest for r in runs] == pytest.approx([2.0, 1.0, 18.0])
+    text = grid.status_markdown(runs)
+    assert "Training logged by the 2 runs done: 4.0 h of epochs (3.0 h with every epoch at its run's fastest)" in text
+    assert "Training logged" not in grid.status_markdown(runs[2:])
+    assert grid.run_status(tmp_path, "rxr-vlnbert-predictor-aug-s0", (), 18).hours_logged == 0.0  # not started
+
+
 def test_grid_lists_every_trained_run_once_with_the_rows_it_feeds(tmp_path: Path) -> None:
     runs = grid.grid_status(tmp_path, 18)
     ids = [r.run_id for r in runs]

@@ -74,6 +74,16 @@ class RunStatus:
         left = self.epochs if self.state == INTERRUPTED else self.epochs - self.epochs_done
         return left * self.seconds_per_epoch / 3600.0
 
+    @property
+    def hours_logged(self) -> float:
+        """Training time its train_log.csv records, hours (0 without a logged epoch)."""
+        return self.epochs_done * self.seconds_per_epoch / 3600.0 if self.epochs_done else 0.0
+
+    @property
+    def hours_at_fastest(self) -> float:
+        """All its planned epochs at its quickest logged epoch, hours (a quiet machine's cost; nan without a log)."""
+        return self.epochs * self.fastest_epoch / 3600.0
+
 
 def _epoch_seconds(log: Path) -> list[float]:
     """The `seconds` column of a run's train_log.csv (empty when the file is absent)."""
@@ -173,8 +183,9 @@ def _markdown_lines(runs: Sequence[RunStatus]) -> list[str]:
 
 def status_markdown(runs: Sequence[RunStatus], extra: Sequence[RunStatus] = ()) -> str:
     """The grid as a markdown table, with a count per state and the training hours left of the runs in training
-    (interrupted runs: all their epochs, since they start again; runs with no logged epoch named as not counted); then
-    the runs outside the grid (`outside_grid`), which the counts leave out."""
+    (interrupted runs: all their epochs, since they start again; runs with no logged epoch named as not counted), the
+    training time the finished runs logged (what a fresh clone trains again); then the runs outside the grid
+    (`outside_grid`), which the counts leave out."""
     lines = _markdown_lines(runs)
     counts = {s: sum(r.state == s for r in runs) for s in STATES}
     left = sum(r.hours_left for r in runs if r.state in UNFINISHED and not math.isnan(r.hours_left))
@@ -183,6 +194,11 @@ def status_markdown(runs: Sequence[RunStatus], extra: Sequence[RunStatus] = ()) 
               + f"; about {left:.1f} h of training left in the runs in training or interrupted (at their own epoch times;"
               " an interrupted run has lost its last.pt and starts again from epoch 0)"
               + (f"; not counted, with no epoch logged yet: {', '.join(unlogged)}" if unlogged else "")]
+    done = [r for r in runs if r.state == DONE]
+    if done:
+        lines += ["", f"Training logged by the {len(done)} runs done: {sum(r.hours_logged for r in done):.1f} h of epochs "
+                  f"({sum(r.hours_at_fastest for r in done):.1f} h with every epoch at its run's fastest); checkpoints "
+                  "are not committed, so `make reproduce` on a fresh clone trains each of them again"]
     if extra:
         lines += ["", f"{len(extra)} runs outside the grid (no table row; e.g. other seeds, read by 06's seed check):", "",
                   *_markdown_lines(extra)]
