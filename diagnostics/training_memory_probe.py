@@ -37,14 +37,9 @@ import numpy as np
 import torch
 from torch.utils.checkpoint import checkpoint
 
-from vlnrepro.agents.action_spaces import action_space, capped
 from vlnrepro.agents.types import LOWLEVEL
-from vlnrepro.config import PROFILES, load_profile
-from vlnrepro.training.cli import cache_dir
 from vlnrepro.training.engine import BatchConfig, run_batch
 from vlnrepro.training.offload import offload_activations
-from vlnrepro.training.trainer import build_run_policy, run_spec, tokens_kind
-from vlnrepro.training.world import World
 
 
 def rss_gib() -> float:
@@ -91,15 +86,10 @@ def gradients(policy: torch.nn.Module) -> dict[str, torch.Tensor]:
 
 def main() -> None:
     """Parse the arguments, run the batches, print one JSON line per batch."""
+    from run_setup import add_run_arguments, build_run  # diagnostics/, on the path when this runs as a script
+
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--profile", default="full", choices=PROFILES)
-    ap.add_argument("--dataset", default="r2r", choices=("r2r", "rxr"))
-    ap.add_argument("--agent", default="vlnbert", choices=("cma", "vlnbert"))
-    ap.add_argument("--actions", default="lowlevel")
-    ap.add_argument("--episodes", type=int, default=4)
-    ap.add_argument("--batches", type=int, default=1)
-    ap.add_argument("--ratio", type=float, default=0.75, help="teacher-forcing ratio (epoch 0: 0.75)")
-    ap.add_argument("--seed", type=int, default=0)
+    add_run_arguments(ap, actions="lowlevel")
     ap.add_argument("--checkpoint", action="store_true", help="activation checkpointing of the per-decision step")
     ap.add_argument("--no-stop", action="store_true", help="low-level: lower STOP so that episodes run to the action cap")
     ap.add_argument("--compare", action="store_true", help="each batch plain and checkpointed (or offloaded): loss and gradient difference")
@@ -108,16 +98,8 @@ def main() -> None:
     if args.checkpoint and (args.compare or args.offload):
         ap.error("--checkpoint goes alone: --compare runs both modes itself, --offload is the other memory strategy")
 
-    profile = load_profile(args.profile)
-    spec = run_spec(profile, args.dataset, args.agent, args.actions, seed=args.seed)
-    world = World(profile, cache_dir(profile.name), 0, spec.dataset, spec.observations, spec.sliding)
-    space = capped(action_space(spec.actions), spec.max_actions)
-    policy = build_run_policy(spec, world).train()
-    predictor = world.predictor() if space.needs_predictor else None
-    tasks = world.tasks("train", tokens_kind(spec.agent), 0)
-    order = np.random.default_rng([args.seed, 7]).permutation(len(tasks))
-    roll = np.random.default_rng([args.seed, 7, 1])
-    torch.manual_seed(args.seed)
+    run = build_run(args)
+    spec, world, space, policy, predictor, roll = run.spec, run.world, run.space, run.policy, run.predictor, run.roll
     if args.checkpoint:
         patch_checkpointing(policy)
     if args.no_stop:
@@ -125,7 +107,7 @@ def main() -> None:
             ap.error("--no-stop needs a low-level action space")
         patch_no_stop(policy)
     for b in range(args.batches):
-        batch = [tasks[i] for i in order[b * args.episodes:(b + 1) * args.episodes]]
+        batch = run.batch(b, args.episodes)
         if args.compare:
             print(json.dumps({"run": spec.run_id, "batch": b, **compare_modes(batch, space, world, spec, args.ratio, roll, policy, predictor,
                                                                                 args.offload)}), flush=True)

@@ -25,7 +25,6 @@ from collections import defaultdict
 from contextlib import contextmanager
 from typing import Any, Callable, Iterator, Mapping, Sequence
 
-import numpy as np
 import torch
 
 PARTS = ("observe", "heatmaps", "candidates", "teacher", "policy_forward", "execution", "episode_start", "instruction")
@@ -114,57 +113,39 @@ def sum_lines(lines: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
 
 def main() -> None:
     """Parse the arguments, run the batches, print one JSON line per batch and the total."""
-    from vlnrepro.agents.action_spaces import action_space, capped
-    from vlnrepro.config import PROFILES, load_profile
-    from vlnrepro.training.cli import cache_dir
+    from run_setup import add_run_arguments, build_run  # diagnostics/, on the path when this runs as a script
+
     from vlnrepro.training.engine import BatchConfig, run_batch
-    from vlnrepro.training.trainer import build_run_policy, run_spec, tokens_kind
-    from vlnrepro.training.world import World
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--profile", default="full", choices=PROFILES)
-    ap.add_argument("--dataset", default="r2r", choices=("r2r", "rxr"))
-    ap.add_argument("--agent", default="vlnbert", choices=("cma", "vlnbert"))
-    ap.add_argument("--actions", default="predictor-aug")
-    ap.add_argument("--episodes", type=int, default=4)
-    ap.add_argument("--batches", type=int, default=2)
+    add_run_arguments(ap, actions="predictor-aug")
+    ap.set_defaults(batches=2)
     ap.add_argument("--warmup", type=int, default=1, help="batches run first and not counted (caches, lazy loads)")
-    ap.add_argument("--ratio", type=float, default=0.75, help="teacher-forcing ratio (epoch 0: 0.75)")
-    ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=1, help="torch threads (train: 1 per process)")
     args = ap.parse_args()
 
     torch.set_num_threads(args.threads)
-    profile = load_profile(args.profile)
-    spec = run_spec(profile, args.dataset, args.agent, args.actions, seed=args.seed)
-    world = World(profile, cache_dir(profile.name), 0, spec.dataset, spec.observations, spec.sliding)
-    space = capped(action_space(spec.actions), spec.max_actions)
-    policy = build_run_policy(spec, world).train()
-    predictor = world.predictor() if space.needs_predictor else None
-    tasks = world.tasks("train", tokens_kind(spec.agent), 0)
-    order = np.random.default_rng([args.seed, 7]).permutation(len(tasks))
-    roll = np.random.default_rng([args.seed, 7, 1])
-    torch.manual_seed(args.seed)
-    cfg = BatchConfig("network", True, args.ratio, spec.dataset)
+    run = build_run(args)
+    cfg = BatchConfig("network", True, args.ratio, run.spec.dataset)
     lines = []
-    with timed_parts(PartTimer(), engine_targets(world, policy)) as timer:
+    with timed_parts(PartTimer(), engine_targets(run.world, run.policy)) as timer:
         for b in range(args.warmup + args.batches):
-            batch = [tasks[i] for i in order[b * args.episodes:(b + 1) * args.episodes]]
+            batch = run.batch(b, args.episodes)
             timer.reset()
             t0 = time.perf_counter()
-            loss, outcomes = run_batch(batch, space, world, cfg, roll, policy, predictor)
+            loss, outcomes = run_batch(batch, run.space, run.world, cfg, run.roll, run.policy, run.predictor)
             t1 = time.perf_counter()
             if loss is not None:
                 loss.backward()
             t2 = time.perf_counter()
-            policy.zero_grad(set_to_none=True)
-            line = batch_line(timer, t1 - t0, t2 - t1, {"run": spec.run_id, "batch": b, "warmup": b < args.warmup,
+            run.policy.zero_grad(set_to_none=True)
+            line = batch_line(timer, t1 - t0, t2 - t1, {"run": run.spec.run_id, "batch": b, "warmup": b < args.warmup,
                                                         "episodes": len(batch), "ratio": args.ratio,
                                                         "decisions": int(sum(o.stats["decisions"] for o in outcomes))})
             print(json.dumps(line), flush=True)
             if b >= args.warmup:
                 lines.append(line)
-    print(json.dumps({"run": spec.run_id, "total": sum_lines(lines)}), flush=True)
+    print(json.dumps({"run": run.spec.run_id, "total": sum_lines(lines)}), flush=True)
 
 
 if __name__ == "__main__":
