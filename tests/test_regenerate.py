@@ -59,3 +59,48 @@ def test_summary_notebook_runs_last(tmp_path):
     for name in ["99_summary", "A1_x", "00_a", "03_b"]:
         _notebook(tmp_path / f"{name}.ipynb", "pass")
     assert [p.stem for p in regenerate.discover(notebook_dir=tmp_path)] == ["00_a", "03_b", "A1_x", "99_summary"]
+
+
+def _executed(path, injected: str) -> None:
+    """An executed copy as papermill leaves it: the parameters cell, then the injected-parameters cell."""
+    nb = nbformat.v4.new_notebook()
+    cell = nbformat.v4.new_code_cell(injected)
+    cell.metadata["tags"] = ["injected-parameters"]
+    nb.cells = [nbformat.v4.new_code_cell("rows = []"), cell, nbformat.v4.new_code_cell("print(rows)")]
+    nbformat.write(nb, str(path))
+
+
+def test_recorded_params_are_the_injected_ones_beyond_what_reproduce_sets(tmp_path):
+    path = tmp_path / "04_table4.ipynb"
+    _executed(path, '# Parameters\nprofile = "full"\ndata_root = "../shared/data"\noutput_dir = "results/full"\nseed = 0\n'
+                    'rows = ["1", "no-language:cma"]\ntime_seed = 1\n')
+    assert regenerate.recorded_params(path) == {"rows": ["1", "no-language:cma"], "time_seed": 1}
+    assert regenerate.recorded_params(tmp_path / "absent.ipynb") == {}
+    _executed(path, 'profile = "full"\n')
+    assert regenerate.recorded_params(path) == {}
+    _executed(path, 'rows = list(range(3))\n')
+    with pytest.raises(regenerate.DataError, match="04_table4.ipynb.*injected-parameters.rows"):
+        regenerate.recorded_params(path)
+
+
+@pytest.mark.slow
+def test_a_rerun_takes_the_parameters_its_executed_copy_records(tmp_path, monkeypatch):
+    nbdir = tmp_path / "notebooks"
+    nbdir.mkdir()
+    nb = nbformat.v4.new_notebook()
+    params = nbformat.v4.new_code_cell('profile = "smoke"\ndata_root = "d"\noutput_dir = "x"\nseed = 0\nrows = []')
+    params.metadata["tags"] = ["parameters"]
+    nb.cells = [params, nbformat.v4.new_code_cell("import json, pathlib\npathlib.Path(output_dir, 'rows.json').write_text(json.dumps(rows))")]
+    nb.metadata["kernelspec"] = {"name": "vlnrepro", "display_name": "vlnrepro", "language": "python"}
+    nbformat.write(nb, str(nbdir / "04_rows.ipynb"))
+    monkeypatch.setattr(regenerate, "library_hash", lambda: "fixed")
+    monkeypatch.setattr(regenerate, "discover", lambda only=(), notebook_dir=nbdir: sorted(nbdir.glob("*.ipynb")))
+    out = tmp_path / "results"
+    rows = lambda: regenerate.read_json(out / "smoke" / "rows.json")  # noqa: E731
+    regenerate.reproduce("smoke", output_root=out, params={"rows": ["4"]})
+    assert rows() == ["4"]
+    res = regenerate.reproduce("smoke", output_root=out, force=True)  # a fresh clone's `make reproduce`: the recorded rows
+    assert rows() == ["4"] and res[0].params == (("rows", ["4"]),) and 'params: rows=["4"]' in regenerate.report(res)
+    assert regenerate.read_json(out / "smoke" / regenerate.STATUS_FILE)["04_rows"]["params"] == {"rows": ["4"]}
+    regenerate.reproduce("smoke", output_root=out, force=True, recorded=False)  # the notebook's own default
+    assert rows() == []

@@ -41,6 +41,9 @@ def _add_reproduce(sub: argparse._SubParsersAction) -> None:
     rep.add_argument("--force", action="store_true", help="rerun notebooks even if up to date")
     rep.add_argument("--param", action="append", default=[], metavar="NAME=JSON",
                      help="extra notebook parameter, e.g. --param 'rows=[\"4\", \"no-language:cma\"]' (repeatable)")
+    rep.add_argument("--ignore-recorded-params", action="store_true",
+                     help="run each notebook with its own defaults, not the extra parameters its executed copy under "
+                          "results/<profile>/notebooks/ records (by default those are reused, then --param overrides)")
 
 
 def _add_evaluate(sub: argparse._SubParsersAction) -> None:
@@ -175,7 +178,8 @@ def _reproduce(args: argparse.Namespace) -> int:
             params[name] = json.loads(value)
         except json.JSONDecodeError as exc:
             raise SystemExit(f"--param {name}: {value!r} is not JSON ({exc})") from None
-    results = reproduce(args.profile, args.only, args.data_root, args.seed, force=args.force, params=params or None)
+    results = reproduce(args.profile, args.only, args.data_root, args.seed, force=args.force, params=params or None,
+                        recorded=not args.ignore_recorded_params)
     print(report(results))
     return 1 if any(r.status == "failed" for r in results) else 0
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ast
 import hashlib
 import json
 import time
@@ -14,7 +15,7 @@ from traitlets.config import Config
 
 from vlnrepro.config import CONFIG_DIR, load_profile
 from vlnrepro.experiments.paper import REPO_ROOT
-from vlnrepro.io_utils import atomic_write_json, read_cache_usage, read_json
+from vlnrepro.io_utils import DataError, atomic_write_json, read_cache_usage, read_json
 
 NOTEBOOK_DIR = REPO_ROOT / "notebooks"
 STATUS_FILE = "status.json"
@@ -25,6 +26,7 @@ SUMMARY_PREFIX = "99_"
 # agent tables' trained runs; F_trajectories_and_waypoints replays Table 4's runs and reads its cached evaluations):
 # they run after every other notebook but the summary, so they reuse those runs instead of training them first
 LATE = ("00_agent_walkthrough", "F_trajectories_and_waypoints")
+SET_BY_REPRODUCE = ("profile", "data_root", "output_dir", "seed")  # the parameters every run is given
 
 
 @dataclass(frozen=True)
@@ -36,6 +38,7 @@ class NotebookResult:
     seconds: float
     error: str = ""
     cache: tuple[dict, ...] = ()  # cache lookups during the run: {what, key, reused, log} (vlnrepro.io_utils.log_cache_use)
+    params: tuple[tuple[str, Any], ...] = ()  # the extra parameters it ran with (recorded or given)
 
     def cache_counts(self) -> dict[str, dict[str, int]]:
         """{'reused' | 'built': {what: count}}."""
@@ -86,6 +89,29 @@ def _failure_text(exc: BaseException) -> str:
     return f"{where}: {ename}: {str(evalue)[:500]}"
 
 
+def recorded_params(executed: Path) -> dict[str, Any]:
+    """The extra parameters papermill injected into an executed copy (those beyond SET_BY_REPRODUCE; {} when the copy
+    or its injected cell is absent): what its committed outputs were made with, e.g. Table 4's `rows`."""
+    if not executed.exists():
+        return {}
+    try:
+        cells = json.loads(executed.read_text())["cells"]
+    except (json.JSONDecodeError, KeyError, TypeError) as exc:
+        raise DataError(executed, "cells", f"not a notebook ({exc})") from exc
+    out: dict[str, Any] = {}
+    for cell in cells:
+        if "injected-parameters" not in cell.get("metadata", {}).get("tags", []):
+            continue
+        for node in ast.parse("".join(cell.get("source", ""))).body:
+            if not (isinstance(node, ast.Assign) and len(node.targets) == 1 and isinstance(node.targets[0], ast.Name)):
+                raise DataError(executed, "injected-parameters", f"line {node.lineno} is not `name = value`")
+            try:
+                out[node.targets[0].id] = ast.literal_eval(node.value)
+            except ValueError as exc:
+                raise DataError(executed, f"injected-parameters.{node.targets[0].id}", f"not a literal ({exc})") from exc
+    return {k: v for k, v in out.items() if k not in SET_BY_REPRODUCE}
+
+
 def kernel_config() -> Config:
     """Kernel-manager config for papermill: IPC transport (no TCP ports, no 'running over TCP without encryption')."""
     return Config({"KernelManager": {"transport": "ipc"}})
@@ -119,10 +145,14 @@ def reproduce(
     output_root: Path = REPO_ROOT / "results",
     force: bool = False,
     params: Mapping[str, Any] | None = None,
+    recorded: bool = True,
 ) -> list[NotebookResult]:
     """Run the notebooks of a profile; finished, unchanged notebooks are skipped; keeps going past failures.
 
-    params: extra papermill parameters (e.g. {"rows": ["4"]} for the agent tables), given to every notebook run."""
+    params: extra papermill parameters (e.g. {"rows": ["4"]} for the agent tables), given to every notebook run.
+    recorded: each notebook first takes the extra parameters its executed copy under <output_root>/<profile>/notebooks
+    records (`recorded_params`), so that a fresh clone regenerates the committed outputs (e.g. Table 4 without the row
+    it has not trained); `params` override them, and recorded=False runs the notebooks' own defaults."""
     cfg = load_profile(profile)
     seed = cfg.seed if seed is None else seed
     out_dir = Path(output_root) / profile
@@ -135,22 +165,23 @@ def reproduce(
     bar = tqdm(books, desc=f"reproduce[{profile}]", unit="notebook")
     for nb in bar:
         bar.set_postfix_str(nb.stem)
-        key = input_hash(nb, profile, data_root, seed, library, params)
+        nb_params = {**(recorded_params(out_dir / "notebooks" / nb.name) if recorded else {}), **dict(params or {})}
+        key = input_hash(nb, profile, data_root, seed, library, nb_params)
         prev = status.get(nb.stem, {})
         if not force and prev.get("status") == "ok" and prev.get("input_hash") == key:
             results.append(NotebookResult(nb.stem, "skipped", 0.0))
             continue
         t0 = time.time()
         try:
-            run_notebook(nb, out_dir, profile, data_root, seed, cfg.notebook_timeout_s, params)
+            run_notebook(nb, out_dir, profile, data_root, seed, cfg.notebook_timeout_s, nb_params)
             status_text, error = "ok", ""
         except Exception as exc:  # keep going past a failing notebook, report it at the end
             status_text, error = "failed", _failure_text(exc)
         usage = tuple(read_cache_usage(out_dir / "cache", since=t0)) if (out_dir / "cache").exists() else ()
-        res = NotebookResult(nb.stem, status_text, time.time() - t0, error, usage)
+        res = NotebookResult(nb.stem, status_text, time.time() - t0, error, usage, tuple(sorted(nb_params.items())))
         results.append(res)
         status[nb.stem] = {"status": res.status, "seconds": round(res.seconds, 1), "input_hash": key, "error": res.error,
-                           "cache": res.cache_counts()}
+                           "cache": res.cache_counts(), "params": nb_params}
         atomic_write_json(status_path, status)
         _record_cache_report(out_dir / CACHE_REPORT_FILE, res)
     return results
@@ -169,6 +200,8 @@ def report(results: Sequence[NotebookResult]) -> str:
     lines = []
     for r in results:
         lines.append(f"{r.name:<45} {r.status:<8} {r.seconds:8.1f} s")
+        if r.params:
+            lines.append("    params: " + ", ".join(f"{k}={json.dumps(v)}" for k, v in r.params))
         if r.cache:
             c = r.cache_counts()
             fmt = lambda d: ", ".join(f"{k} {v}" for k, v in sorted(d.items())) or "none"  # noqa: E731
