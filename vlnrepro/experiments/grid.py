@@ -184,7 +184,7 @@ def _markdown_lines(runs: Sequence[RunStatus]) -> list[str]:
 def status_markdown(runs: Sequence[RunStatus], extra: Sequence[RunStatus] = ()) -> str:
     """The grid as a markdown table, with a count per state and the training hours left of the runs in training
     (interrupted runs: all their epochs, since they start again; runs with no logged epoch named as not counted), the
-    training time the finished runs logged (what a fresh clone trains again); then the runs outside the grid
+    training time the finished runs logged (what retraining them after a re-key costs); then the runs outside the grid
     (`outside_grid`), which the counts leave out."""
     lines = _markdown_lines(runs)
     counts = {s: sum(r.state == s for r in runs) for s in STATES}
@@ -197,8 +197,8 @@ def status_markdown(runs: Sequence[RunStatus], extra: Sequence[RunStatus] = ()) 
     done = [r for r in runs if r.state == DONE]
     if done:
         lines += ["", f"Training logged by the {len(done)} runs done: {sum(r.hours_logged for r in done):.1f} h of epochs "
-                  f"({sum(r.hours_at_fastest for r in done):.1f} h with every epoch at its run's fastest); checkpoints "
-                  "are not committed, so `make reproduce` on a fresh clone trains each of them again"]
+                  f"({sum(r.hours_at_fastest for r in done):.1f} h with every epoch at its run's fastest): what retraining "
+                  "them costs after a change of their spec or code; a fresh clone reuses their committed results"]
     if extra:
         lines += ["", f"{len(extra)} runs outside the grid (no table row; e.g. other seeds, read by 06's seed check):", "",
                   *_markdown_lines(extra)]
