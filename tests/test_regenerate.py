@@ -81,6 +81,9 @@ def test_recorded_params_are_the_injected_ones_beyond_what_reproduce_sets(tmp_pa
     _executed(path, 'rows = list(range(3))\n')
     with pytest.raises(regenerate.DataError, match="04_table4.ipynb.*injected-parameters.rows"):
         regenerate.recorded_params(path)
+    _executed(path, 'rows = ["1",\n')
+    with pytest.raises(regenerate.DataError, match="04_table4.ipynb.*injected-parameters.*not Python"):
+        regenerate.recorded_params(path)
 
 
 @pytest.mark.slow

@@ -102,7 +102,11 @@ def recorded_params(executed: Path) -> dict[str, Any]:
     for cell in cells:
         if "injected-parameters" not in cell.get("metadata", {}).get("tags", []):
             continue
-        for node in ast.parse("".join(cell.get("source", ""))).body:
+        try:
+            body = ast.parse("".join(cell.get("source", ""))).body
+        except SyntaxError as exc:
+            raise DataError(executed, "injected-parameters", f"not Python ({exc.msg}, line {exc.lineno})") from exc
+        for node in body:
             if not (isinstance(node, ast.Assign) and len(node.targets) == 1 and isinstance(node.targets[0], ast.Name)):
                 raise DataError(executed, "injected-parameters", f"line {node.lineno} is not `name = value`")
             try:
