@@ -134,7 +134,7 @@ def test_unknown_scene_names_file_field_and_roots(dataset, capsys):
     _write_gz(dataset["episodes"], doc)
     assert _evaluate(dataset, "--agent", "oracle") == 1
     err = capsys.readouterr().err
-    assert str(dataset["episodes"]) in err and "episode 2.scene_id" in err and str(ASSETS.resolve()) in err
+    assert str(dataset["episodes"]) in err and "episode 2.scene_id" in err and str(ASSETS) in err  # the root as it was given
     assert not dataset["out"].exists()
 
 
