@@ -6,9 +6,9 @@ import pytest
 from vlnrepro.experiments import regenerate
 
 
-def _notebook(path, body):
+def _notebook(path, body, extra_params=""):
     nb = nbformat.v4.new_notebook()
-    params = nbformat.v4.new_code_cell('profile = "smoke"\ndata_root = "../shared/data"\noutput_dir = "x"\nseed = 0')
+    params = nbformat.v4.new_code_cell('profile = "smoke"\ndata_root = "../shared/data"\noutput_dir = "x"\nseed = 0' + extra_params)
     params.metadata["tags"] = ["parameters"]
     nb.cells = [params, nbformat.v4.new_code_cell(body)]
     nb.metadata["kernelspec"] = {"name": "vlnrepro", "display_name": "vlnrepro", "language": "python"}
@@ -90,12 +90,8 @@ def test_recorded_params_are_the_injected_ones_beyond_what_reproduce_sets(tmp_pa
 def test_a_rerun_takes_the_parameters_its_executed_copy_records(tmp_path, monkeypatch):
     nbdir = tmp_path / "notebooks"
     nbdir.mkdir()
-    nb = nbformat.v4.new_notebook()
-    params = nbformat.v4.new_code_cell('profile = "smoke"\ndata_root = "d"\noutput_dir = "x"\nseed = 0\nrows = []')
-    params.metadata["tags"] = ["parameters"]
-    nb.cells = [params, nbformat.v4.new_code_cell("import json, pathlib\npathlib.Path(output_dir, 'rows.json').write_text(json.dumps(rows))")]
-    nb.metadata["kernelspec"] = {"name": "vlnrepro", "display_name": "vlnrepro", "language": "python"}
-    nbformat.write(nb, str(nbdir / "04_rows.ipynb"))
+    _notebook(nbdir / "04_rows.ipynb", "import json, pathlib\npathlib.Path(output_dir, 'rows.json').write_text(json.dumps(rows))",
+              extra_params="\nrows = []")
     monkeypatch.setattr(regenerate, "library_hash", lambda: "fixed")
     monkeypatch.setattr(regenerate, "discover", lambda only=(), notebook_dir=nbdir: sorted(nbdir.glob("*.ipynb")))
     out = tmp_path / "results"
