@@ -171,13 +171,61 @@ def test_an_agent_left_out_gets_a_not_run_panel(cases) -> None:
     plt.close("all")
 
 
-def test_absent_checkpoints_are_named_with_the_remedy(tmp_path) -> None:
-    runner = SimpleNamespace(run_dir=lambda r: tmp_path / r.row)
-    rows = tr.agent_rows(["1", "4"])
-    (tmp_path / "1").mkdir()
-    (tmp_path / "1" / "best.pt").write_bytes(b"")
-    with pytest.raises(FileNotFoundError, match=r"4[/\\]best.pt.*not committed"):
-        tr.missing_checkpoints(runner, rows)
-    (tmp_path / "4").mkdir()
-    (tmp_path / "4" / "best.pt").write_bytes(b"")
-    tr.missing_checkpoints(runner, rows)  # all present: no error
+@pytest.fixture(scope="module")
+def evaluated():
+    """The tiny world's three agents evaluated by the engine: (world, agents, tasks, per-episode stats, paths)."""
+    world = MapWorld()
+    agents = {"1": (action_space("graph"), tiny_policy("select")),
+              "4": (action_space("fixed-select:1"), tiny_policy("select")),
+              "5": (capped(action_space("lowlevel"), 24), tiny_policy("lowlevel"))}
+    tasks = world.tasks()
+    stats, paths = {}, {}
+    for row, (space, policy) in agents.items():
+        per_episode, _, preds = evaluate_tasks(tasks, space, world, policy, None, 2, "r2r", progress=False)
+        stats[row] = {str(k): v for k, v in per_episode.items()}
+        paths[row] = {str(k): v for k, v in preds.items()}
+    return world, agents, tasks, stats, paths
+
+
+def test_following_the_evaluated_paths_needs_no_policy_and_gives_the_evaluation(evaluated) -> None:
+    world, agents, tasks, stats, paths = evaluated
+    picks = tr.choose_episodes(stats)
+    blind = {row: (space, None) for row, (space, _) in agents.items()}  # no network: the paths decide
+    cs = tr.record_cases(world, picks, blind, tasks, evals=stats, paths=paths)
+    table = tr.episode_table(cs)
+    assert table["path"].all() and table["table4"].all() and (table["pinned"] == 0).all()
+    for c in cs:
+        for row, r in c.records.items():
+            assert r.trajectory == paths[row][c.pick.episode_id]
+    assert (table.loc[table["row"] == "4", "waypoints"] > 0).all()
+    res = tr.TrajectoriesResult(cs, table, world)
+    assert res.figures()["paths_equal_evaluation"] and res.figures()["decisions_pinned"] == 0
+
+
+def test_a_waypoint_path_no_candidate_reproduces_is_walked_and_counted(evaluated) -> None:
+    world, agents, tasks, stats, paths = evaluated
+    picks = tr.choose_episodes(stats)
+    eid = picks[0].episode_id
+    moved = [dict(e, position=[e["position"][0] + 0.01 * (k > 0), e["position"][1], e["position"][2]])
+             for k, e in enumerate(paths["4"][eid])]  # as if another predictor export had placed the waypoints
+    space = agents["4"][0]
+    rec = tr.wk.record_episode(world, next(t for t in tasks if str(t.episode.episode_id) == eid), space, path=moved)
+    assert rec.trajectory == moved and tr.wk.left_path_at(rec, moved) is None
+    first = rec.decisions[0]  # the shifted first step: no candidate reproduces it; later ones are relative to it
+    assert tr.n_pinned(rec) >= 1 and first.choice == tr.wk.OFF_CANDIDATES and "no candidate" in tr.wk.choice_label(first)
+    assert tr.wk.left_path_at(rec, paths["4"][eid]) == 0  # the original path is not the walked one
+    free = tr.wk.record_episode(world, next(t for t in tasks if str(t.episode.episode_id) == eid), space, path=paths["4"][eid])
+    assert tr.n_pinned(free) == 0 and free.stats["path_length"] == stats["4"][eid]["path_length"]
+
+
+def test_a_missing_path_names_the_predictions_file(tmp_path, evaluated) -> None:
+    from vlnrepro.training import result_files
+
+    _, _, _, _, paths = evaluated
+    row = tr.agent_rows(["4"])[0]
+    runner = SimpleNamespace(run_dir=lambda r: tmp_path / r.row, profile=SimpleNamespace(training=SimpleNamespace(observations="lattice")))
+    result_files.write_predictions(tmp_path / "4", tr.SPLIT, paths["4"])
+    some = sorted(paths["4"])[:2]
+    assert tr.evaluated_paths(runner, row, some) == {e: paths["4"][e] for e in some}
+    with pytest.raises(KeyError, match=r"predictions_val_unseen.json.gz.*no path of episodes \['nope'\]"):
+        tr.evaluated_paths(runner, row, ["nope"])

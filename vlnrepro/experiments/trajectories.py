@@ -4,9 +4,15 @@ One SUCCESS and one FAILURE val_unseen episode of the agent trained with augment
 row 4 for the CMA, row 9 for VLN-BERT: the notebook's `agent` parameter), each followed by that agent's three Table 4
 runs on the same episode: graph (row 1 / 6), predicted waypoints (row 4 / 9) and low-level actions (row 5 / 10). The agents are the trained runs Table 4 uses (AgentRunner: a
 run folder is the cache, nothing is retrained while it matches the code; the per-episode stats come from its
-cached val_unseen evaluation). Each chosen episode is replayed with `walkthrough.record_episode`, which keeps
-every decision (the predictor's waypoints, open or blocked, and the choice); the replay is the engine's rollout,
-so its stats equal Table 4's evaluation of the episode (`table4` column of the episode table).
+cached val_unseen evaluation). No checkpoint is needed (checkpoints are not committed): each chosen episode is
+replayed with `walkthrough.record_episode` following the path the run's evaluation wrote to its committed
+predictions file, the engine's own rollout choosing at every decision the candidate whose execution reproduces the
+path's next entries (`walkthrough.follow_choice`), and keeping what the decision saw (the predictor's waypoints,
+open or blocked, and the choice). So the trajectory is the evaluated one (`path` column of the episode table) and
+its stats equal Table 4's (`table4` column). Where the evaluation recorded another predictor export than this
+machine's (exports made on different machines differ) a waypoint decision may have no candidate that reproduces
+the path: it is walked along the path (`walkthrough.walk_segment`), its waypoints are this export's at that pose,
+and the table counts such decisions (`pinned`).
 
 Figures: a grid with a row per episode and a column per agent (top-down house map, reference path, trajectory,
 for waypoint agents the predicted waypoints of every decision), and the panorama of one decision of the predictor
@@ -149,6 +155,7 @@ class Case:
     task: Any  # EpisodeTask
     records: dict[str, wk.EpisodeRecord]
     table4: dict[str, Mapping[str, Any]] = field(default_factory=dict)  # row id -> the cached per-episode stats
+    paths: dict[str, Sequence[Mapping[str, Any]]] = field(default_factory=dict)  # row id -> the evaluated path followed
 
 
 @dataclass
@@ -179,6 +186,8 @@ class TrajectoriesResult:
                 out.update({f"{c.pick.case}_{k}_{row}": m[k] for k in ("SR", "SPL", "NE")})
                 out[f"{c.pick.case}_decisions_{row}"] = int(r.stats["decisions"])
         out["replays_equal_table4"] = bool(self.table["table4"].all()) if len(self.table) else False
+        out["paths_equal_evaluation"] = bool(self.table["path"].all()) if len(self.table) else False
+        out["decisions_pinned"] = int(self.table["pinned"].sum()) if len(self.table) else 0
         out["rows_not_run"] = list(self.not_run)
         out["agent"] = self.agent
         return out
@@ -197,8 +206,10 @@ def same_stats(record: Mapping[str, Any], cached: Mapping[str, Any]) -> bool:
 
 def record_cases(world: Any, picks: Sequence[Pick], agents: Mapping[str, tuple[Any, Any]], tasks: Sequence[Any],
                  predictor: Any = None, evals: Mapping[str, Mapping[str, Mapping[str, Any]]] | None = None,
-                 seed: int = 0) -> list[Case]:
-    """Replay each picked episode with each agent (row id -> (action space, policy)) via walkthrough.record_episode."""
+                 seed: int = 0, paths: Mapping[str, Mapping[str, Sequence[Mapping[str, Any]]]] | None = None) -> list[Case]:
+    """Replay each picked episode with each agent (row id -> (action space, policy or None)) via
+    walkthrough.record_episode; a row in `paths` (row id -> {episode id: its evaluation's predictions-file
+    trajectory}) follows its evaluated path instead of running a policy (walkthrough.follow_choice)."""
     by_id = {str(t.episode.episode_id): t for t in tasks}
     cases = []
     for p in picks:
@@ -206,26 +217,34 @@ def record_cases(world: Any, picks: Sequence[Pick], agents: Mapping[str, tuple[A
         records = {}
         for row, (space, policy) in agents.items():
             needs = getattr(space, "needs_predictor", False)
+            path = (paths or {}).get(row, {}).get(p.episode_id)
+            if row in (paths or {}) and path is None:
+                raise KeyError(f"row {row}: its evaluation has no path of episode {p.episode_id}")
             records[row] = wk.record_episode(world, task, space, policy, predictor if needs else None,
-                                             label=AGENT_LABELS.get(row, row), seed=seed)
+                                             label=AGENT_LABELS.get(row, row), seed=seed, path=path)
         cached = {row: dict((evals or {}).get(row, {}).get(p.episode_id, {})) for row in agents}
-        cases.append(Case(p, task, records, cached))
+        followed = {row: (paths or {})[row][p.episode_id] for row in agents if row in (paths or {})}
+        cases.append(Case(p, task, records, cached, followed))
     return cases
 
 
 def episode_table(cases: Sequence[Case]) -> pd.DataFrame:
     """One line per recorded (episode, agent): case, episode, house, row, agent, actions, the metrics, decisions,
-    waypoints seen, and whether the replay's stats equal Table 4's cached evaluation of the episode."""
+    waypoints seen, whether the replay's stats equal Table 4's cached evaluation of the episode (`table4`), whether
+    it is the evaluated path entry for entry (`path`: None when no path was followed) and how many of its decisions
+    no candidate of this machine's export reproduces (`pinned`: walked along the path, walkthrough.walk_segment)."""
     lines = []
     for c in cases:
         for row, r in c.records.items():
             m = episode_metrics(r)
             cached = c.table4.get(row) or {}
+            path = c.paths.get(row)
             lines.append({"case": c.pick.case, "exact": c.pick.exact, "episode": c.pick.episode_id,
                           "house": c.task.episode.scene_id, "row": row, "agent": r.label, "actions": r.space.name,
                           **m, "decisions": int(r.stats["decisions"]), "waypoints": n_waypoints(r),
                           "stopped": bool(r.trajectory[-1]["stop"]),
-                          "table4": same_stats(r.stats, cached) if cached else False})
+                          "table4": same_stats(r.stats, cached) if cached else False,
+                          "path": None if path is None else wk.left_path_at(r, path) is None, "pinned": n_pinned(r)})
     return pd.DataFrame.from_records(lines)
 
 
@@ -236,7 +255,7 @@ def trajectories(profile: str, output_dir: str | Path, seed: int = 0, progress: 
     agent_rows) on val_unseen, choose the episodes among those every shown agent evaluated, replay them with each."""
     from vlnrepro.agents.action_spaces import action_space, capped
     from vlnrepro.config import load_profile
-    from vlnrepro.training.trainer import action_cap, load_trained_policy
+    from vlnrepro.training.trainer import action_cap
 
     t0 = time.perf_counter()
     prof = load_profile(profile)
@@ -249,35 +268,38 @@ def trajectories(profile: str, output_dir: str | Path, seed: int = 0, progress: 
     tasks = world.tasks(SPLIT, "words")
     paths = {str(t.episode.episode_id): t.episode.trajectory_id for t in tasks}
     picks = choose_episodes(evals, paths, predictor_row(agent), family(agent)[0])
-    missing_checkpoints(runner, rows)
-    agents = {}
-    for r in rows:
-        space = capped(action_space(r.evaluated_actions), action_cap(prof))
-        agents[r.row] = (space, load_trained_policy(runner.run_dir(r), world)[1])
+    agents = {r.row: (capped(action_space(r.evaluated_actions), action_cap(prof)), None) for r in rows}
+    followed = {r.row: evaluated_paths(runner, r, [p.episode_id for p in picks]) for r in rows}
     needs = any(s.needs_predictor for s, _ in agents.values())
-    cases = record_cases(world, picks, agents, tasks, world.predictor() if needs else None, evals, seed)
+    cases = record_cases(world, picks, agents, tasks, world.predictor() if needs else None, evals, seed, followed)
     t2 = time.perf_counter()
     return TrajectoriesResult(cases, episode_table(cases), world,
                               {"evaluations (cached)": t1 - t0, "replays": t2 - t1, **dict(runner.timings)}, not_run, agent)
 
 
-def missing_checkpoints(runner: AgentRunner, rows: Sequence[Row]) -> None:
-    """Raise, naming the files and the remedy, when a shown run's best.pt is absent (checkpoints are not committed:
-    a fresh clone holds the runs' result files, which the tables read, but not the weights the replays need)."""
-    missing = [runner.run_dir(r) / "best.pt" for r in rows if not (runner.run_dir(r) / "best.pt").exists()]
+def evaluated_paths(runner: AgentRunner, row: Row, episodes: Sequence[str]) -> dict[str, list[dict[str, Any]]]:
+    """{episode id: its path} in the row's val_unseen predictions file (the run folder's, committed with its
+    stats); KeyError naming the file when an episode is missing."""
+    from vlnrepro.training import result_files
+
+    obs = runner.profile.training.observations
+    name = row.split_name(SPLIT, obs, obs)
+    predictions = result_files.read_predictions(runner.run_dir(row), name)
+    missing = [e for e in episodes if e not in predictions]
     if missing:
-        names = ", ".join(str(m) for m in missing)
-        raise FileNotFoundError(
-            f"{NOTEBOOK} replays trained runs, and these checkpoints are absent: {names}. Checkpoints are not committed "
-            "(the tables read the runs' committed result files, the replays need the weights): retrain such a run by "
-            "moving its folder aside and running `python -m vlnrepro train` with its spec.json's profile / agent / actions "
-            "(its Table 4 numbers then become the new run's), or leave the row out with the notebook's rows parameter")
+        raise KeyError(f"{result_files.result_paths(runner.run_dir(row), name)['predictions']}: no path of episodes {missing}")
+    return {e: predictions[e] for e in episodes}
 
 
 # ------------------------------------------------------------------------------------------------ figures
 def shows_waypoints(record: wk.EpisodeRecord) -> bool:
     """Whether the record's candidates are waypoints around the agent (select spaces without a graph)."""
     return record.space.kind == SELECT and not record.space.needs_graph
+
+
+def n_pinned(record: wk.EpisodeRecord) -> int:
+    """Decisions of a followed episode that no candidate reproduces (walked along the evaluated path)."""
+    return sum(d.choice == wk.OFF_CANDIDATES for d in record.decisions)
 
 
 def n_waypoints(record: wk.EpisodeRecord) -> int:

@@ -25,7 +25,7 @@ import torch
 from vlnrepro import metrics
 from vlnrepro.agents.action_spaces import ActionSpace, action_space
 from vlnrepro.agents.candidates import build_candidates
-from vlnrepro.agents.execution import STUCK_MOVE, ExecutionResult, execute, simulate
+from vlnrepro.agents.execution import STUCK_MOVE, ExecutionResult, SubStep, execute, simulate
 from vlnrepro.agents.networks import logit_to_candidate_index, pad_candidates
 from vlnrepro.agents.random_policy import random_action
 from vlnrepro.agents.rollout import blank_observation
@@ -178,13 +178,19 @@ class _Run:
     rng: np.random.Generator
     ctx: Any = None
     state: Any = None
+    path: Sequence[Mapping[str, Any]] = ()  # agent "follow": the predictions-file trajectory to follow
 
 
 def record_episode(world: Any, task: EpisodeTask, space: ActionSpace | str, policy: Any = None, predictor: Any = None,
                    agent: str = "network", label: str = "", seed: int = 0,
-                   observe: Callable[[str, Env], Observation] | None = None) -> EpisodeRecord:
-    """Run one episode greedily (agent 'network' with a policy, 'oracle' or 'random') and record every decision."""
+                   observe: Callable[[str, Env], Observation] | None = None,
+                   path: Sequence[Mapping[str, Any]] | None = None) -> EpisodeRecord:
+    """Run one episode greedily (agent 'network' with a policy, 'oracle' or 'random') and record every decision;
+    with `path` (an evaluation's predictions-file trajectory of the episode) the agent is "follow": at each decision
+    the choice whose execution reproduces the path's next entries (follow_choice), no network needed."""
     space = action_space(space) if isinstance(space, str) else space
+    if path is not None:
+        agent, policy = "follow", None
     sid = task.episode.scene_id
     env, graph = world.env(sid, 0), world.graph(sid, space.graph)
     if observe is None:
@@ -192,7 +198,8 @@ def record_episode(world: Any, task: EpisodeTask, space: ActionSpace | str, poli
     if space.needs_predictor and predictor is None:
         predictor = world.predictor()
     live = engine.start(task, env, space, graph, getattr(world, "dataset", "r2r"))
-    run = _Run(live, space, observe, predictor, policy, agent, np.random.default_rng([seed, 11]))
+    run = _Run(live, space, observe, predictor, policy, agent,
+               np.random.default_rng([seed, 11]), path=tuple(path or ()))
     was_training = bool(policy.training) if policy is not None else False
     decisions: list[Decision] = []
     try:
@@ -201,7 +208,7 @@ def record_episode(world: Any, task: EpisodeTask, space: ActionSpace | str, poli
                 tokens = torch.as_tensor(task.tokens[None], dtype=torch.long)
                 run.ctx, run.state = policy.eval().encode_instruction(tokens, tokens != 0), policy.initial_state(1)
             for t in range(space.max_steps):
-                if live.done:
+                if live.done or (agent == "follow" and space.kind == SELECT and past_path_end(live, run.path)):
                     break
                 decisions.append(_decide(run, t))
     finally:
@@ -223,7 +230,13 @@ def _decide(run: _Run, t: int) -> Decision:
                                  heatmap=hm, training=False, rng=run.rng)
     teacher = live.oracle.act(cands, live.node)
     extras: dict[str, np.ndarray] = {}
-    if run.policy is not None:
+    segment: list[Mapping[str, Any]] = []
+    if run.agent == "follow":
+        choice, exact = follow_choice(space, env, cands, live, run.path)
+        if not exact and space.kind == SELECT:
+            segment = path_segment(run.path, len(live.trajectory))
+            choice = OFF_CANDIDATES if segment else choice
+    elif run.policy is not None:
         choice, run.state, extras = policy_step(run.policy, run.ctx, run.state, obs, cands, live.prev)
     else:
         choice = teacher if run.agent == "oracle" else random_action(space, cands, run.rng)
@@ -232,12 +245,110 @@ def _decide(run: _Run, t: int) -> Decision:
     else:
         ends, ok, reach = np.zeros((0, 3)), np.zeros(0, bool), np.zeros((0, 3))
     node = live.node
-    res = advance(live, space, cands, int(choice))
+    res = walk_segment(live, space, segment) if segment else advance(live, space, cands, int(choice))
     attn = extras.get("lang_attn")
     n_tok = int((live.task.tokens != 0).sum())
     return Decision(t, s.position, s.heading, node, cands, hm, ends, ok, reach, extras.get("probs"),
                     None if attn is None else attn[:n_tok], int(choice), int(teacher), res,
                     goal_distance(env, env.state.position, live.task.goal))
+
+
+def _options(space: ActionSpace, cands: Candidates | None) -> range:
+    """Every choice of a decision: candidate indices with STOP = K (select spaces), else the low-level action ids."""
+    return range(cands.k + 1) if space.kind == SELECT and cands is not None else range(len(LOWLEVEL_NAMES))
+
+
+def _entry_gap(position: np.ndarray, heading: float, entry: Mapping[str, Any]) -> float:
+    """Distance (m) between a pose and a predictions-file entry, a heading mismatch counting HEADING_WEIGHT m per radian."""
+    turn = abs(math.remainder(float(heading) - float(entry["heading"]), 2 * math.pi))
+    return float(np.linalg.norm(np.asarray(position, float) - np.asarray(entry["position"], float))) + HEADING_WEIGHT * turn
+
+
+HEADING_WEIGHT = 2.0  # m per radian in _entry_gap: a 15 deg turn towards the next entry beats a 0.25 m step beside it
+
+
+def follow_choice(space: ActionSpace, env: Env, cands: Candidates | None, live: engine.Live,
+                  path: Sequence[Mapping[str, Any]], tol: float = 1e-6) -> tuple[int, bool]:
+    """(choice, whether its execution reproduces the path's next entries): the choice whose execution (simulated from the env's pose) reproduces `path` from the entry the episode has
+    reached: STOP when the path ends there with its stop flag; else, among the choices whose sub-steps equal the
+    path's next entries, the one that covers most of them (fewest decisions; lowest index on ties). Otherwise the
+    choice that ends closest to the path's next entries: a turn without a sub-step (low-level spaces write no entry
+    for a turn) towards the next entry's heading, or, when the candidates differ from those of the evaluation that
+    wrote the path (another predictor export), the nearest candidate, from which a replay would leave the path
+    (record_episode pins such a decision to the path instead: walk_segment)."""
+    at = len(live.trajectory)
+    rest = list(path[at:])
+    stop_ok = not rest and bool(path) and bool(path[-1].get("stop"))
+    best, best_key = 0, (math.inf,)
+    for c in _options(space, cands):
+        sim = simulate(space, env, cands, c, graph=live.graph, node=live.node)
+        steps = list(sim.steps)
+        if sim.stopped:
+            key: tuple[float, ...] = (0, 0.0) if stop_ok else (3, 0.0)
+        elif not steps:  # a turn (or a fully blocked move): where it leaves the agent against the next entry
+            key = (1, _entry_gap(sim.position, sim.heading, rest[0]) if rest else 0.0)
+        elif not rest:
+            key = (2, 0.0)  # a move past the path's end
+        else:
+            gaps = [_entry_gap(st.position, st.heading, rest[min(i, len(rest) - 1)]) for i, st in enumerate(steps)]
+            exact = len(steps) <= len(rest) and max(gaps) <= tol
+            key = (0, -float(len(steps))) if exact else (1, float(np.mean(gaps)))
+        if key < best_key:
+            best, best_key = c, key
+    return int(best), best_key[0] == 0
+
+
+OFF_CANDIDATES = -1  # Decision.choice of a pinned decision: the path's move, which no candidate reproduces
+
+
+def path_segment(path: Sequence[Mapping[str, Any]], at: int, tol: float = 1e-6) -> list[Mapping[str, Any]]:
+    """The path's entries from `at` up to the next change of heading: one waypoint decision's sub-steps (a turn, then
+    straight 0.25 m steps, slid or not, at one heading); empty at the path's end."""
+    seg = list(path[at:at + 1])
+    for e in path[at + 1:]:
+        if abs(math.remainder(float(e["heading"]) - float(seg[0]["heading"]), 2 * math.pi)) > tol:
+            break
+        seg.append(e)
+    return seg
+
+
+def walk_segment(live: engine.Live, space: ActionSpace, segment: Sequence[Mapping[str, Any]]) -> ExecutionResult:
+    """Pin a followed episode to its path where no candidate reproduces it: move the env along the path's segment
+    (a teleport to its end) and count one decision, its turn and steps, as `advance` does (no collisions: the path
+    does not record them)."""
+    steps = tuple(SubStep(np.asarray(e["position"], float), float(e["heading"]), False) for e in segment)
+    end = steps[-1]
+    live.env.teleport(end.position, end.heading)
+    res = ExecutionResult(steps, end.position, end.heading, n_actions=len(steps) + 1)
+    live.decisions += 1
+    live.actions += res.n_actions
+    live.trajectory += [_entry(st.position, st.heading) for st in steps]
+    live.prev = None
+    if live.decisions >= space.max_steps:
+        live.done = True
+    return res
+
+
+def past_path_end(live: engine.Live, path: Sequence[Mapping[str, Any]]) -> bool:
+    """Whether a followed episode has used up a path that ends without STOP (the evaluation hit its decision cap):
+    a select space's replay ends there (a low-level one turns in place up to the cap, as turns write no entry)."""
+    return len(live.trajectory) >= len(path) and not (path and path[-1].get("stop"))
+
+
+def left_path_at(record: EpisodeRecord, path: Sequence[Mapping[str, Any]], tol: float = 1e-6) -> int | None:
+    """The first decision whose execution leaves `path` (None when the record reproduces it entry for entry,
+    stop flag included)."""
+    n = 0
+    for d in record.decisions:
+        n_after = n + len(d.result.steps)
+        for k in range(n + 1, n_after + 1):
+            if k >= len(path) or _entry_gap(record.trajectory[k]["position"], record.trajectory[k]["heading"], path[k]) > tol:
+                return d.t
+        if d.is_stop and not (n_after == len(path) - 1 and path[-1].get("stop")):
+            return d.t
+        n = n_after
+    return None if len(record.trajectory) == len(path) and bool(record.trajectory[-1].get("stop")) == bool(path[-1].get("stop")) \
+        else (record.decisions[-1].t if record.decisions else 0)
 
 
 def engine_check(record: EpisodeRecord, world: Any, policy: Any = None, predictor: Any = None, agent: str = "oracle") -> pd.DataFrame:
@@ -369,6 +480,8 @@ def choice_label(d: Decision) -> str:
 def option_label(d: Decision, i: int) -> str:
     """Label of option i of a decision (candidate, STOP or low-level action)."""
     c = d.candidates
+    if i == OFF_CANDIDATES:
+        return "the evaluated path's move (no candidate here reproduces it)"
     if c is None:
         return LOWLEVEL_NAMES[i]
     if i == c.stop_index:
