@@ -161,6 +161,11 @@ def test_an_evaluation_with_another_predictor_export_is_not_rebuilt(tmp_path):
         assert not np.isnan(rebuilt.loc[0, fl.EMPTY])
     figures = fl.endings_figures(other, "t6")
     assert all(not np.isnan(v) for v in figures.values()) and "t6_unseen_fail_empty_pct_random:predictor" not in figures
+    from vlnrepro.experiments.results import to_markdown
+
+    assert all(str(other[c].dtype) == "Int64" for c in ("failures", *fl.ENDINGS))  # counts, not floats, beside NaN
+    cells = to_markdown(other).splitlines()[2].split(" | ")
+    assert "<NA>" not in cells and cells[3] == str(other.loc[0, fl.CAP]) and cells[5] == ""
 
 
 def test_a_rebuild_is_kept_in_the_run_folder_and_read_back_for_its_export(tmp_path):

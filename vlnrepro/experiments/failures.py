@@ -249,8 +249,9 @@ def endings_table(runner: AgentRunner, rows: Sequence[Row], evaluations: Mapping
         stats = evaluations.get((r.row, split))
         if stats:
             lines.append(row_line(runner, r, split, stats))
-    return pd.DataFrame(lines, columns=["row", "episodes", "failures", *(c for e in ENDINGS for c in (e, f"{e} %")),
-                                        START_MEAN, START_NONE])
+    table = pd.DataFrame(lines, columns=["row", "episodes", "failures", *(c for e in ENDINGS for c in (e, f"{e} %")),
+                                         START_MEAN, START_NONE])
+    return table.astype({c: "Int64" for c in ("episodes", "failures", *ENDINGS)})  # counts stay counts beside NaN
 
 
 FIGURE_TAGS = {CAP: "cap", EMPTY: "empty", CHOSEN: "chosen"}  # ending -> figures.json key part

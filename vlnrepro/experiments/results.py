@@ -224,6 +224,8 @@ def to_markdown(df: pd.DataFrame, floatfmt: str = ".2f") -> str:
     header = ([str(idx_name)] if show_index else []) + cols
 
     def fmt(v: Any) -> str:
+        if v is pd.NA:
+            return ""
         if isinstance(v, (float, np.floating)):
             return "" if np.isnan(v) else format(float(v), floatfmt)
         return _cell(str(v))
