@@ -275,7 +275,9 @@ def follow_choice(space: ActionSpace, env: Env, cands: Candidates | None, live: 
     choice that ends closest to the path's next entries: a turn without a sub-step (low-level spaces write no entry
     for a turn) towards the next entry's heading, or, when the candidates differ from those of the evaluation that
     wrote the path (another predictor export), the nearest candidate, from which a replay would leave the path
-    (record_episode pins such a decision to the path instead: walk_segment)."""
+    (record_episode pins such a decision to the path instead: walk_segment). A nearer waypoint on the path's heading
+    than the evaluation's also matches: the replay then spends one more decision there, and with another export it
+    may reach the decision cap before the path's end (then left_path_at names the decision)."""
     at = len(live.trajectory)
     rest = list(path[at:])
     stop_ok = not rest and bool(path) and bool(path[-1].get("stop"))
