@@ -258,18 +258,20 @@ def _options(space: ActionSpace, cands: Candidates | None) -> range:
     return range(cands.k + 1) if space.kind == SELECT and cands is not None else range(len(LOWLEVEL_NAMES))
 
 
+HEADING_WEIGHT = 2.0  # m per radian in _entry_gap: a 15 deg turn towards the next entry beats a 0.25 m step beside it
+
+
 def _entry_gap(position: np.ndarray, heading: float, entry: Mapping[str, Any]) -> float:
     """Distance (m) between a pose and a predictions-file entry, a heading mismatch counting HEADING_WEIGHT m per radian."""
     turn = abs(math.remainder(float(heading) - float(entry["heading"]), 2 * math.pi))
     return float(np.linalg.norm(np.asarray(position, float) - np.asarray(entry["position"], float))) + HEADING_WEIGHT * turn
 
 
-HEADING_WEIGHT = 2.0  # m per radian in _entry_gap: a 15 deg turn towards the next entry beats a 0.25 m step beside it
-
-
 def follow_choice(space: ActionSpace, env: Env, cands: Candidates | None, live: engine.Live,
                   path: Sequence[Mapping[str, Any]], tol: float = 1e-6) -> tuple[int, bool]:
-    """(choice, whether its execution reproduces the path's next entries): the choice whose execution (simulated from the env's pose) reproduces `path` from the entry the episode has
+    """(choice, whether its execution reproduces the path's next entries).
+
+    The choice whose execution (simulated from the env's pose) reproduces `path` from the entry the episode has
     reached: STOP when the path ends there with its stop flag; else, among the choices whose sub-steps equal the
     path's next entries, the one that covers most of them (fewest decisions; lowest index on ties). Otherwise the
     choice that ends closest to the path's next entries: a turn without a sub-step (low-level spaces write no entry
@@ -349,8 +351,8 @@ def left_path_at(record: EpisodeRecord, path: Sequence[Mapping[str, Any]], tol: 
         if d.is_stop and not (n_after == len(path) - 1 and path[-1].get("stop")):
             return d.t
         n = n_after
-    return None if len(record.trajectory) == len(path) and bool(record.trajectory[-1].get("stop")) == bool(path[-1].get("stop")) \
-        else (record.decisions[-1].t if record.decisions else 0)
+    same_end = len(record.trajectory) == len(path) and bool(record.trajectory[-1].get("stop")) == bool(path[-1].get("stop"))
+    return None if same_end else (record.decisions[-1].t if record.decisions else 0)
 
 
 def engine_check(record: EpisodeRecord, world: Any, policy: Any = None, predictor: Any = None, agent: str = "oracle") -> pd.DataFrame:
