@@ -211,19 +211,20 @@ def record_cases(world: Any, picks: Sequence[Pick], agents: Mapping[str, tuple[A
     walkthrough.record_episode; a row in `paths` (row id -> {episode id: its evaluation's predictions-file
     trajectory}) follows its evaluated path instead of running a policy (walkthrough.follow_choice)."""
     by_id = {str(t.episode.episode_id): t for t in tasks}
+    paths = paths or {}
     cases = []
     for p in picks:
         task = by_id[p.episode_id]
-        records = {}
+        records, followed = {}, {}
         for row, (space, policy) in agents.items():
             needs = getattr(space, "needs_predictor", False)
-            path = (paths or {}).get(row, {}).get(p.episode_id)
-            if row in (paths or {}) and path is None:
-                raise KeyError(f"row {row}: its evaluation has no path of episode {p.episode_id}")
+            if row in paths:
+                if p.episode_id not in paths[row]:
+                    raise KeyError(f"row {row}: its evaluation has no path of episode {p.episode_id}")
+                followed[row] = paths[row][p.episode_id]
             records[row] = wk.record_episode(world, task, space, policy, predictor if needs else None,
-                                             label=AGENT_LABELS.get(row, row), seed=seed, path=path)
+                                             label=AGENT_LABELS.get(row, row), seed=seed, path=followed.get(row))
         cached = {row: dict((evals or {}).get(row, {}).get(p.episode_id, {})) for row in agents}
-        followed = {row: (paths or {})[row][p.episode_id] for row in agents if row in (paths or {})}
         cases.append(Case(p, task, records, cached, followed))
     return cases
 

@@ -150,19 +150,24 @@ def _entry(position: np.ndarray, heading: float) -> dict[str, Any]:
 def advance(live: engine.Live, space: ActionSpace, cands: Candidates | None, choice: int) -> ExecutionResult:
     """Execute a choice and update the episode's counters exactly as the engine does; returns the ExecutionResult."""
     res = execute(space, live.env, cands, choice, graph=live.graph, node=live.node)
+    count_result(live, space, res, cands.features[choice] if cands is not None else choice + 1)
+    return res
+
+
+def count_result(live: engine.Live, space: ActionSpace, res: ExecutionResult, prev: Any) -> None:
+    """Add an executed decision to the episode as the engine does: counters, node, sub-steps, previous action, end."""
     live.decisions += 1
     live.actions += res.n_actions + int(res.stopped)
     live.escapes += res.escapes
     live.collisions += sum(res.collisions) + int(res.collided and not res.steps)
     live.node = res.node if res.node is not None else live.node
     live.trajectory += [_entry(st.position, st.heading) for st in res.steps]
-    live.prev = cands.features[choice] if cands is not None else choice + 1
+    live.prev = prev
     if res.stopped:
         live.stopped = live.done = True
         live.trajectory[-1]["stop"] = True
     elif live.decisions >= space.max_steps:
         live.done = True
-    return res
 
 
 @dataclass
@@ -319,17 +324,12 @@ def path_segment(path: Sequence[Mapping[str, Any]], at: int, tol: float = 1e-6) 
 def walk_segment(live: engine.Live, space: ActionSpace, segment: Sequence[Mapping[str, Any]]) -> ExecutionResult:
     """Pin a followed episode to its path where no candidate reproduces it: move the env along the path's segment
     (a teleport to its end) and count one decision, its turn and steps, as `advance` does (no collisions: the path
-    does not record them)."""
+    does not record them; no previous candidate)."""
     steps = tuple(SubStep(np.asarray(e["position"], float), float(e["heading"]), False) for e in segment)
     end = steps[-1]
     live.env.teleport(end.position, end.heading)
     res = ExecutionResult(steps, end.position, end.heading, n_actions=len(steps) + 1)
-    live.decisions += 1
-    live.actions += res.n_actions
-    live.trajectory += [_entry(st.position, st.heading) for st in steps]
-    live.prev = None
-    if live.decisions >= space.max_steps:
-        live.done = True
+    count_result(live, space, res, None)
     return res
 
 
