@@ -40,7 +40,7 @@ def test_a_statistic_off_by_more_than_the_rounding_or_the_wrong_way_is_not_held(
     assert not claims["G.nodes"].held and claims["G.nodes"].margin == -10  # fewer nodes, not more
     assert claims["G.degree"].held and not claims["G.edge"].held
     assert claims["G.paper.mp3d"].held
-    assert not claims["G.paper.habitat-mp3d"].held and claims["G.paper.habitat-mp3d"].verdict() == "NOT held"
+    assert not claims["G.paper.habitat-mp3d"].held and claims["G.paper.habitat-mp3d"].verdict() == "not held"
 
 
 def test_benchmark_claims_count_invalid_nodes_and_edges_left() -> None:

@@ -1,4 +1,4 @@
-"""Metrics against hand-computed cases (SPEC §8)."""
+"""Metrics against hand-computed cases (docs/design.md §8)."""
 
 import math
 

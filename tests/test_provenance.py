@@ -7,11 +7,8 @@ import json
 import numpy as np
 import pytest
 
-from vlnrepro.code_version import module_closure
-from vlnrepro.experiments.agent_tables import EVAL_CODE
 from vlnrepro.training import provenance as pv
 from vlnrepro.training.result_files import spec_digest, write_spec
-from vlnrepro.training.trainer import TRAINER_CODE
 
 CPUINFO = """processor\t: 0
 model name\t: Example CPU @ 2.00GHz
@@ -51,12 +48,6 @@ def test_a_corrupt_machines_file_is_named(tmp_path) -> None:
     (tmp_path / pv.MACHINES_FILE).write_text('{"not": "a list"}')
     with pytest.raises(ValueError, match="machines.json"):
         pv.record_training(tmp_path, spec_digest({}), 1, INFO)
-
-
-@pytest.mark.parametrize("module", ["vlnrepro.training.provenance", "vlnrepro.training.offload", "vlnrepro.training.cli"])
-def test_runtime_modules_are_outside_the_trainer_and_evaluation_code_versions(module: str) -> None:
-    # inside either closure, every change to these modules would re-key every committed run / evaluation
-    assert module not in set(module_closure(*TRAINER_CODE)) | set(module_closure(*EVAL_CODE))
 
 
 def _oracle_runner(tmp_path):
@@ -155,10 +146,10 @@ def test_train_command_records_the_machine_before_training(tmp_path, monkeypatch
 
 
 def test_timing_features_render_and_encode_every_pose() -> None:
-    from vlnrepro.experiments.agent_tables import uncached_features
+    from vlnrepro.encoders import UncachedFeatureCache
 
     calls = []
-    cache = uncached_features("enc")
+    cache = UncachedFeatureCache("enc")
     compute = lambda p, h: calls.append((tuple(p), h)) or {"rgb": np.zeros(2)}
     for _ in range(3):
         cache.get_or_compute("bench_train_000", [1.0, 0.0, 2.0], 0.5, compute)

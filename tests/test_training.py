@@ -45,7 +45,11 @@ def _tiny_policy(monkeypatch):
 def test_schedule_sampling_ratio_per_epoch() -> None:
     assert [trainer.oracle_ratio(0.75, e) for e in (0, 4, 5, 9, 10)] == [0.75, 0.75, 0.75 ** 2, 0.75 ** 2, 0.75 ** 3]
     assert trainer.oracle_ratio(0.5, 3, decay_every=2) == 0.25
-    assert trainer.RATIOS[("r2r", "vlnbert")] == 0.5 and trainer.RATIOS[("rxr", "vlnbert")] == 0.75
+    from vlnrepro.config import load_profile
+
+    t = load_profile("full").training
+    assert t.ratio("r2r", "vlnbert") == 0.5 and t.ratio("rxr", "vlnbert") == 0.75 and t.ratio("r2r", "cma") == 0.75
+    assert trainer.run_spec("full", "rxr", "vlnbert", "predictor").ratio == 0.75
 
 
 def test_oracle_batch_succeeds_and_metrics_equal_vlnrepro_metrics(world) -> None:

@@ -48,14 +48,14 @@ def _add_reproduce(sub: argparse._SubParsersAction) -> None:
 
 def _add_evaluate(sub: argparse._SubParsersAction) -> None:
     """The `evaluate` sub-command's arguments."""
-    ev = sub.add_parser("evaluate", help="run an agent on R2R-CE-format episodes and write the result files (EXPERIMENTS.md §5)")
+    ev = sub.add_parser("evaluate", help="run an agent on R2R-CE-format episodes and write the result files (docs/experiments.md §5)")
     ev.add_argument("--dataset-file", type=Path, default=None,
                     help="episodes .json.gz (R2R-CE format); without it, the --profile's benchmark --split is evaluated")
     ev.add_argument("--gt-file", type=Path, default=None, help="dense ground truth _gt.json.gz (default: <stem>_gt.json.gz beside the dataset file)")
     ev.add_argument("--scenes-dir", action="append", type=Path, default=[], metavar="DIR",
                     help="root the scene ids are relative to (Habitat: data/scene_datasets, holding mp3d/{scan}/{scan}.glb); repeatable")
     ev.add_argument("--agent", default=None, help="oracle | random (a trained agent: --run)")
-    ev.add_argument("--actions", default=None, help="action space (EXPERIMENTS.md §1); with --dataset-file only lowlevel")
+    ev.add_argument("--actions", default=None, help="action space (docs/experiments.md §1); with --dataset-file only lowlevel")
     ev.add_argument("--eval-actions", default=None, help="evaluate a trained run with another action space (e.g. predictor)")
     ev.add_argument("--run", default=None, metavar="RUN_ID", help="a trained run of the --profile (results/<profile>/runs/RUN_ID)")
     ev.add_argument("--dataset", default="r2r", choices=["r2r", "rxr"], help="which agent body (R2R-CE or RxR-CE)")
@@ -133,6 +133,27 @@ def _runs(args: argparse.Namespace) -> int:
     if runs is not None:
         print(grid.status_markdown(runs, grid.outside_grid(runs_dir, epochs, seed=args.seed)))
     return rc
+
+
+def _add_migrate_runs(sub: argparse._SubParsersAction) -> None:
+    """The `migrate-runs` sub-command's arguments."""
+    mr = sub.add_parser("migrate-runs", help="re-key a profile's v1 run folders (source-digest keys) to behaviour keys without "
+                                             "retraining, verifying each recorded key first (vlnrepro.experiments.migrate)")
+    mr.add_argument("--profile", default="full", choices=PROFILES)
+    mr.add_argument("--dry-run", action="store_true", help="report what would be migrated, write nothing")
+
+
+def _migrate_runs(args: argparse.Namespace) -> int:
+    """Migrate the profile's run folders; print one line per folder and exit 1 when an entry could not be verified."""
+    from vlnrepro.config import load_profile
+    from vlnrepro.experiments.migrate import migrate_runs
+
+    rc, report = _guarded("migrate-runs", lambda: migrate_runs(load_profile(args.profile), Path("results") / args.profile, args.dry_run))
+    for run, r in (report or {}).items():
+        print(f"{run}: spec {r['spec']}; evaluations migrated {len(r['migrated'])}, already current {len(r['current'])}"
+              + (f", NOT verified {r['unverified']}" if r["unverified"] else ""))
+    unverified = sum(len(r["unverified"]) for r in (report or {}).values())
+    return rc or (1 if unverified else 0)
 
 
 def _export_predictor(args: argparse.Namespace) -> int:
@@ -301,6 +322,7 @@ def main(argv: list[str] | None = None) -> int:
     _add_compare(sub)
     _add_export_predictor(sub)
     _add_runs(sub)
+    _add_migrate_runs(sub)
     from vlnrepro.training.cli import add_build_lattices, add_inference, add_train
 
     add_train(sub)
@@ -309,7 +331,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     return {"reproduce": _reproduce, "evaluate": _evaluate, "train": _train, "inference": _inference,
             "export-benchmark": _export_benchmark, "compare": _compare,
-            "export-predictor": _export_predictor, "runs": _runs, "build-lattices": _build_lattices}[args.command](args)
+            "export-predictor": _export_predictor, "runs": _runs, "build-lattices": _build_lattices,
+            "migrate-runs": _migrate_runs}[args.command](args)
 
 
 if __name__ == "__main__":

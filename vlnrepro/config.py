@@ -82,6 +82,17 @@ class PredictorConfig:
 
 
 @dataclass(frozen=True)
+class NetworkConfig:
+    """Agent network sizes that a profile overrides (None: the network's own default, vlnrepro.agents.networks)."""
+
+    modality_dim: int | None = None
+    word_embedding_dim: int | None = None
+    hidden_dim: int | None = None
+    bert_cross_layers: int | None = None
+    language_no_grad: bool | None = None
+
+
+@dataclass(frozen=True)
 class AgentTrainingConfig:
     """Imitation learning of the navigation agents."""
 
@@ -94,6 +105,12 @@ class AgentTrainingConfig:
     max_episodes_eval: int = 0  # 0 = all
     observations: str = "lattice"  # "lattice": nearest pose of per-house precomputed features; "exact": render + encode
     lattice_spacing: float = 0.25  # metres between lattice points (headings every 15 deg)
+    # schedule sampling: probability base of executing the oracle's action (training.trainer.oracle_ratio), per dataset x agent
+    ratio_r2r_cma: float = 0.75
+    ratio_r2r_vlnbert: float = 0.5
+    ratio_rxr_cma: float = 0.75
+    ratio_rxr_vlnbert: float = 0.75
+    network: NetworkConfig = field(default_factory=NetworkConfig)
 
     def __post_init__(self) -> None:
         """Validate the observation source."""
@@ -101,6 +118,16 @@ class AgentTrainingConfig:
             raise ConfigError(f"training.observations: {self.observations!r}, expected one of {OBSERVATION_SOURCES}")
         if not self.lattice_spacing > 0:
             raise ConfigError(f"training.lattice_spacing: {self.lattice_spacing!r} must be > 0")
+        for name in ("ratio_r2r_cma", "ratio_r2r_vlnbert", "ratio_rxr_cma", "ratio_rxr_vlnbert"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ConfigError(f"training.{name}: {getattr(self, name)!r} must be in [0, 1]")
+
+    def ratio(self, dataset: str, agent: str) -> float:
+        """The schedule-sampling base of a dataset's agent (ConfigError for a pair without one)."""
+        name = f"ratio_{dataset}_{agent}"
+        if not hasattr(self, name):
+            raise ConfigError(f"training: no {name} (schedule-sampling base of the {dataset} {agent})")
+        return float(getattr(self, name))
 
 
 OBSERVATION_SOURCES = ("lattice", "exact")

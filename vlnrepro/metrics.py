@@ -1,6 +1,6 @@
 """Navigation metrics (TL NE OSR SR SPL nDTW SDTW) and waypoint-predictor metrics (|Δ| %Open Chamfer Hausdorff).
 
-Pure numpy. Conventions follow the paper's released code (SPEC §8):
+Pure numpy. Conventions follow the paper's released code (docs/design.md §8):
 - TL: sum of Euclidean steps of the executed path (all sub-steps).
 - NE: distance (geodesic by default in evaluation; any `dist`) from the final position to the goal.
 - SR: NE <= threshold (3 m) and the agent called STOP; `strict=True` selects `<`.

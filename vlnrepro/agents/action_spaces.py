@@ -1,9 +1,9 @@
-"""The action spaces of EXPERIMENTS.md §1 as frozen descriptions, one registry `action_space(name)`.
+"""The action spaces of docs/experiments.md §1 as frozen descriptions, one registry `action_space(name)`.
 
 An `ActionSpace` only describes; candidates.py builds a decision's candidates, execution.py runs a choice and
 oracles.py gives the teacher's choice. Names are public API (`--actions NAME`).
 
-Step limits (EXPERIMENTS.md §1 "a step limit that does not cut off the oracle"):
+Step limits (docs/experiments.md §1 "a step limit that does not cut off the oracle"):
 - `HIGH_LEVEL_MAX_DECISIONS = 20` decisions for select spaces that move a metre or more per decision (`graph`,
   `mp3d-graph`, `predictor`, `predictor-aug`, `fixed-select:D` with D >= 1).
 - `LOWLEVEL_MAX_STEPS = 500` actions for low-level spaces (VLN-CE's episode limit; an oracle R2R-CE path of 20 m
@@ -40,7 +40,7 @@ ORACLES = ("graph", "continuous", "follower", "graph-follower")
 
 @dataclass(frozen=True)
 class ActionSpace:
-    """One row of EXPERIMENTS.md §1.
+    """One row of docs/experiments.md §1.
 
     kind: SELECT (logits over candidates + STOP) or LOWLEVEL (logits over STOP, FORWARD, LEFT, RIGHT).
     source: graph (neighbours of the agent's node), graph-position (neighbours of the node nearest the agent),
@@ -91,7 +91,7 @@ class ActionSpace:
 
 
 def forward_steps(distance: float) -> int:
-    """int(distance / 0.25) forward sub-steps (EXPERIMENTS.md §1: 'int(d / 0.25) steps')."""
+    """int(distance / 0.25) forward sub-steps (docs/experiments.md §1: 'int(d / 0.25) steps')."""
     return int(distance / FORWARD_STEP + 1e-9)
 
 
@@ -135,7 +135,7 @@ def _plain(name: str) -> ActionSpace | None:
 
 
 def action_space(name: str) -> ActionSpace:
-    """The ActionSpace of an EXPERIMENTS.md §1 name (`graph`, `fixed:1`, `fixed-select:0.25`, ...); ValueError if unknown."""
+    """The ActionSpace of an docs/experiments.md §1 name (`graph`, `fixed:1`, `fixed-select:0.25`, ...); ValueError if unknown."""
     space = _plain(name) if isinstance(name, str) else None
     if space is None and isinstance(name, str):
         space = _fixed(name)

@@ -1,4 +1,4 @@
-"""Waypoint augmentation (`predictor-aug`, training only; paper §4, EXPERIMENTS.md §1).
+"""Waypoint augmentation (`predictor-aug`, training only; paper §4, docs/experiments.md §1).
 
 Each predicted waypoint is replaced by a cell sampled from the predicted heatmap restricted to the 30-degree
 sector of the waypoint's view (its 10 angle bins x 12 distance bins, `vlnrepro.predictor.geometry.sector_bins`),

@@ -1,4 +1,4 @@
-"""The one candidate builder (EXPERIMENTS.md §1): a pose + panorama features (+ graph / predictor) -> Candidates.
+"""The one candidate builder (docs/experiments.md §1): a pose + panorama features (+ graph / predictor) -> Candidates.
 
 Per candidate: the relative clockwise angle from the agent's heading (ARCHITECTURE.md), the distance the
 executor will try to move, the view containing the direction (`types.view_of_angle`) and the feature row

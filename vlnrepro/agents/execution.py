@@ -1,4 +1,4 @@
-"""The one executor (EXPERIMENTS.md §1): run a choice of an action space through an `Env`, or simulate it.
+"""The one executor (docs/experiments.md §1): run a choice of an action space through an `Env`, or simulate it.
 
 A choice is first planned on the env's own `MotionModel` (deterministic, the env is not touched), as a list of
 low-level operations (`TurnBy` / MOVE_FORWARD / teleports); `execute` then replays the plan through `Env.step` /

@@ -1,4 +1,4 @@
-"""The one policy interface of the navigation agents and the network parts CMA and VLN-BERT share (EXPERIMENTS.md §3).
+"""The one policy interface of the navigation agents and the network parts CMA and VLN-BERT share (docs/experiments.md §3).
 
 A `Policy` runs B episodes side by side. Per episode: `encode_instruction` once, `initial_state(B)`, then one
 `act` per decision. The two agents (vlnrepro.agents.cma, vlnrepro.agents.vlnbert) differ only in

@@ -1,4 +1,4 @@
-"""Teacher actions (EXPERIMENTS.md §2), one `Oracle` per episode (it keeps the episode's progress).
+"""Teacher actions (docs/experiments.md §2), one `Oracle` per episode (it keeps the episode's progress).
 
 - graph (`graph`, `mp3d-graph`, `graph-select`): Dijkstra lengths to the goal node over edge 'weight'. `graph`:
   the candidate minimising weight(node, candidate) + dijkstra(candidate) (the next node of a shortest path);

@@ -1,4 +1,4 @@
-"""The `random` control agent (EXPERIMENTS.md §3): uniform over the candidates incl. STOP, or the 4 low-level actions."""
+"""The `random` control agent (docs/experiments.md §3): uniform over the candidates incl. STOP, or the 4 low-level actions."""
 
 from __future__ import annotations
 

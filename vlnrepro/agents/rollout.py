@@ -1,6 +1,6 @@
 """One episode of any action space with any policy (oracle, random, a network): candidates -> choice -> execution.
 
-The trajectory is the predictions-file list (EXPERIMENTS.md §5): one entry per 0.25 m sub-step or teleport,
+The trajectory is the predictions-file list (docs/experiments.md §5): one entry per 0.25 m sub-step or teleport,
 the start included, `stop` True on the last entry when the policy called STOP. The episode ends on STOP or after
 `space.max_steps` decisions / low-level actions (action_spaces.py), whichever comes first.
 """

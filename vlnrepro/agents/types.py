@@ -1,4 +1,4 @@
-"""The shared vocabulary of the agents layer: observations, candidates, decisions (EXPERIMENTS.md §1-3).
+"""The shared vocabulary of the agents layer: observations, candidates, decisions (docs/experiments.md §1-3).
 
 Everything an agent network sees at one decision is an `Observation` (the 12-view panorama features) and,
 in select action spaces, a `Candidates` set built from it; what it outputs is logits over the candidates

@@ -1,6 +1,6 @@
 """Benchmark episodes: R2R-style and RxR-style paths on the constructed (Habitat-style) graphs of the procedural houses.
 
-Splits by house (SPEC 4): train houses -> train and val_seen (val_seen paths never share a start/goal pair with
+Splits by house (docs/design.md §4): train houses -> train and val_seen (val_seen paths never share a start/goal pair with
 train paths), val_unseen houses -> val_unseen, test houses -> test. Sizes are episodes, from the profile
 (`r2r_train`, `r2r_val_seen`, `r2r_val_unseen`, `r2r_test`, `rxr_train`, `rxr_val_unseen`; RxR val_seen and test
 get `rxr_val_unseen`'s size); every path gives

@@ -2,7 +2,7 @@
 
 from vlnrepro.encoders.depth import DepthEncoder, DepthEncoderConfig, load_depth_encoder, make_depth_encoder
 from vlnrepro.encoders.depth_pretrain import DepthPretrainConfig, pretrain_depth_encoder
-from vlnrepro.encoders.features import FeatureCache, PanoramaEncoder, cached_panorama_features, quantize_pose
+from vlnrepro.encoders.features import FeatureCache, PanoramaEncoder, UncachedFeatureCache, cached_panorama_features, quantize_pose
 from vlnrepro.encoders.rgb import RGB_FEATURE_DIM, RGBEncoder, RGBEncoderConfig
 
 __all__ = [
@@ -14,6 +14,7 @@ __all__ = [
     "RGBEncoder",
     "RGBEncoderConfig",
     "RGB_FEATURE_DIM",
+    "UncachedFeatureCache",
     "cached_panorama_features",
     "load_depth_encoder",
     "make_depth_encoder",

@@ -24,7 +24,6 @@ import torch
 import torch.nn.functional as F
 from tqdm.auto import tqdm
 
-from vlnrepro.code_version import code_version
 from vlnrepro.encoders.depth import (
     DepthEncoder,
     DepthEncoderConfig,
@@ -35,6 +34,7 @@ from vlnrepro.encoders.depth import (
 )
 from vlnrepro.io_utils import atomic_save_npz, atomic_save_torch, atomic_write_json, log_cache_use, read_json
 
+BEHAVIOUR = 1  # depth pretraining (views, targets, optimisation): bump when the pretrained encoder changes
 N_VIEWS = 12
 VIEW_SPACING = 2 * math.pi / N_VIEWS
 
@@ -323,7 +323,7 @@ def pretrain_depth_encoder(
         "scenes_config": asdict(profile.scenes),
         "encoder_config": config_to_dict(config),
         "pretrain_config": asdict(cfg),
-        "code": code_version("vlnrepro.encoders.depth_pretrain"),
+        "behaviour": BEHAVIOUR,
     }
     spec_hash = _digest(spec)
     rec_file = record_path(out_path)

@@ -17,6 +17,7 @@ from vlnrepro.encoders.rgb import RGBEncoder, state_dict_digest
 from vlnrepro.io_utils import atomic_save_npz
 
 Features = dict[str, np.ndarray]
+FEATURES_BEHAVIOUR = 1  # panorama rendering (environment.renderer) + feature extraction: bump when features change
 _SAFE = re.compile(r"^[A-Za-z0-9_.\-]+$")
 
 
@@ -177,6 +178,22 @@ class FeatureCache:
         computed = {k: np.array(v) for k, v in compute_fn(*dequantize_pose(qpos, qh)).items()}
         self._write(key, computed)
         return self._remember(key, computed)
+
+
+class UncachedFeatureCache(FeatureCache):
+    """A FeatureCache that renders and encodes every pose: nothing read from or written to disk, nothing remembered
+    (memory_items=0), so each request takes the miss path (exact-inference timing)."""
+
+    def __init__(self, encoder_version: str):
+        super().__init__("unused", encoder_version, memory_items=0)
+
+    def _read(self, key: str) -> None:
+        """Never a disk hit."""
+        return None
+
+    def _write(self, key: str, features: Features) -> None:
+        """Nothing written."""
+        return None
 
 
 def cached_panorama_features(

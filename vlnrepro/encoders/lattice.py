@@ -49,7 +49,6 @@ import torch
 from scipy.spatial import cKDTree
 from tqdm.auto import tqdm
 
-from vlnrepro.code_version import code_version
 from vlnrepro.config import EnvConfig
 from vlnrepro.encoders.features import FeatureCache, PanoramaEncoder, cached_panorama_features, dequantize_pose, quantize_pose
 from vlnrepro.environment.agent import R2R_AGENT, AgentConfig
@@ -61,6 +60,7 @@ from vlnrepro.scenes.benchmark import cache_stem
 from vlnrepro.scenes.scene import Scene
 
 LATTICE_FORMAT = "vlnrepro.feature_lattice/1"
+LATTICE_BEHAVIOUR = 1  # lattice points, headings and islands: bump when a lattice's features change (with FEATURES_BEHAVIOUR)
 MODALITIES = ("rgb", "depth")
 ISLAND_CHOICES = ("largest", "all")
 META_FILE = "meta.json"
@@ -313,8 +313,10 @@ class FeatureLattice:
 
 # ------------------------------------------------------------------------------------------------ disk format
 def lattice_code_version() -> str:
-    """code_version of the lattice, the feature extraction and the renderer (import closures)."""
-    return code_version("vlnrepro.encoders.lattice", "vlnrepro.encoders.features", "vlnrepro.environment.renderer")
+    """Behaviour versions of the lattice and of the features it stores (renderer + feature extraction)."""
+    from vlnrepro.encoders.features import FEATURES_BEHAVIOUR
+
+    return f"lattice-{LATTICE_BEHAVIOUR}.features-{FEATURES_BEHAVIOUR}"
 
 
 def lattice_key(scene: Scene, encoder_version: str, spec: LatticeSpec, code: str | None = None) -> str:

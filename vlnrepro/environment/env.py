@@ -1,4 +1,4 @@
-"""Env: one agent in one scene (SPEC 3): reset to an R2R-CE episode, low-level steps, waypoints, panoramas."""
+"""Env: one agent in one scene (docs/design.md §3): reset to an R2R-CE episode, low-level steps, waypoints, panoramas."""
 
 from __future__ import annotations
 

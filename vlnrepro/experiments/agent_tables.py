@@ -1,9 +1,9 @@
-"""Agent tables (EXPERIMENTS.md §6): rows as specs, runs trained once, evaluations cached, bootstrap claims.
+"""Agent tables (docs/experiments.md §6): rows as specs, runs trained once, evaluations cached, bootstrap claims.
 
 A `Row` names a paper row (or a control) by what decides its numbers: agent, training action space, evaluation
 action space, variant, dataset. `AgentRunner` trains each trained row's run once (vlnrepro.training.trainer: the
 run folder `results/<profile>/runs/<run_id>/` is the cache, shared by every table), evaluates rows on splits
-(result files of EXPERIMENTS.md §5, reused while their evaluation key matches) and times exact inference.
+(result files of docs/experiments.md §5, reused while their evaluation key matches) and times exact inference.
 `agent_table` turns evaluations into the paper's columns with `*_episodes`; `paired` is the paired bootstrap
 over the episodes two rows share, which every agent claim uses.
 """
@@ -20,18 +20,16 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 import pandas as pd
 
-from vlnrepro.code_version import code_version
 from vlnrepro.config import Profile
 from vlnrepro.experiments.claims import all_of, bootstrap_claim, part_text
 from vlnrepro.experiments.results import Claim
 from vlnrepro.io_utils import atomic_write_json, read_json
 from vlnrepro.stats import HELD, INCONCLUSIVE, NOT_HELD, Interval, bootstrap, mean
-from vlnrepro.training import result_files
+from vlnrepro.training import keys, result_files
 from vlnrepro.training.provenance import machine_label, predictor_digest, record_training
 
 TRAINED_AGENTS = ("cma", "vlnbert")
 SPLIT_PREFIX = {"val_seen": "seen", "val_unseen": "unseen", "test": "test"}
-EVAL_CODE = ("vlnrepro.training.trainer", "vlnrepro.training.world", "vlnrepro.metrics")
 # metric column -> (per-episode key, scale): SR / SPL / nDTW / SDTW / OSR in points, TL / NE in metres
 METRICS = {"TL": ("path_length", 1.0), "NE": ("distance_to_goal", 1.0), "OSR": ("oracle_success", 100.0),
            "nDTW": ("ndtw", 100.0), "SDTW": ("sdtw", 100.0), "SR": ("success", 100.0), "SPL": ("spl", 100.0),
@@ -69,7 +67,7 @@ class Row:
         return self.eval_actions or self.actions
 
     def run_id(self, seed: int = 0) -> str:
-        """The run folder name (EXPERIMENTS.md §5), controls included."""
+        """The run folder name (docs/experiments.md §5), controls included."""
         return result_files.run_id(self.dataset, self.agent, self.actions, seed, self.variant or None)
 
     def split_name(self, split: str, observations: str = "", default_observations: str = "lattice") -> str:
@@ -101,6 +99,24 @@ class _Timing:
     cpu: dict[str, float] = field(default_factory=dict)
 
 
+def evaluation_doc(profile: Profile, row: Row, split: str, observations: str, limit: int, seed: int,
+                   run_doc: Mapping[str, Any], episodes_sha256: str) -> dict[str, Any]:
+    """What an evaluation's numbers depend on: the row, split, observation source, episode count limit, the episodes
+    (content digest), the run's key (trained rows: keys.run_key of its spec.json) and the profile values of its inputs."""
+    from vlnrepro.agents.action_spaces import action_space
+
+    return {"row": asdict(row) | {"row": "", "label": "", "group": ""}, "split": split, "observations": observations,
+            "lattice_spacing": run_doc.get("lattice_spacing", profile.training.lattice_spacing), "limit": int(limit),
+            "seed": int(seed), "run": keys.run_key(run_doc) if row.trained else "",
+            "inputs": keys.run_inputs(profile, action_space(row.evaluated_actions).needs_predictor, network=False),
+            "episodes": episodes_sha256, "profile_env": asdict(profile.env)}
+
+
+def timing_key(evaluation_key: str) -> str:
+    """The key of an exact-inference timing (evaluations.json `time:*`) of the evaluation with this key."""
+    return result_files.spec_digest({"evaluation": evaluation_key, "pose_cache": False})
+
+
 class AgentRunner:
     """Trains and evaluates rows of one profile (worlds per dataset and observation source built lazily)."""
 
@@ -122,13 +138,13 @@ class AgentRunner:
             self._worlds[key] = self._new_world(dataset, obs, sliding)
         return self._worlds[key]
 
-    def _new_world(self, dataset: str, observations: str, sliding: bool | None) -> Any:
+    def _new_world(self, dataset: str, observations: str, sliding: bool | None, pose_cache: bool = True) -> Any:
         """A fresh World (or the tests' stand-in from the world factory), not yet remembered."""
         if self._factory is not None:
             return self._factory(dataset, observations) if sliding is None else self._factory(dataset, observations, sliding)
         from vlnrepro.training.world import World
 
-        return World(self.profile, self.cache_dir, 0, dataset, observations, sliding)
+        return World(self.profile, self.cache_dir, 0, dataset, observations, sliding, pose_cache=pose_cache)
 
     def timing_world(self, dataset: str, sliding: bool | None = None) -> Any:
         """A World of exact observations whose per-pose feature cache is off, so that a timed episode renders and
@@ -136,12 +152,7 @@ class AgentRunner:
         has cached on disk; timed through that cache its Time was a fraction of the work)."""
         key = (dataset, "exact-timing", sliding)
         if key not in self._worlds:
-            world = self._new_world(dataset, "exact", sliding)
-            if self._factory is None:  # a stand-in world (tests) has no pose cache
-                # World has no switch for its pose cache (adding one re-keys every run: REPRODUCE, changes waiting for
-                # the next re-key), so the timing world gets a cache that always computes, set before first use
-                world._features = uncached_features(world.encoder().version)
-            self._worlds[key] = world
+            self._worlds[key] = self._new_world(dataset, "exact", sliding, pose_cache=False)
         return self._worlds[key]
 
     def run_dir(self, row: Row) -> Path:
@@ -156,7 +167,7 @@ class AgentRunner:
 
         spec = run_spec(self.profile, row.dataset, row.agent, row.actions, row.variant, self.seed)
         self._set_aside_stale(self.run_dir(row), asdict(spec))
-        record_training(self.run_dir(row), result_files.spec_digest(asdict(spec)), 1)  # provenance; skips a finished run
+        record_training(self.run_dir(row), spec.key, 1)  # provenance; skips a finished run
         t0 = time.perf_counter()
         result = train(spec, self.run_dir(row), self.world(row.dataset, spec.observations, row.sliding), self.progress)
         self.timings.setdefault(f"train {row.run_id(self.seed)}", time.perf_counter() - t0)  # the first call trains
@@ -164,12 +175,13 @@ class AgentRunner:
 
     @staticmethod
     def _set_aside_stale(run_dir: Path, spec_doc: Mapping[str, Any]) -> None:
-        """A run folder holding another spec (older code, other settings) is renamed <run_id>.stale-<digest>, not lost."""
+        """A run folder holding another run (other settings, inputs or behaviour version) is renamed
+        <run_id>.stale-<key>, not lost."""
         path = run_dir / "spec.json"
         if not path.exists():
             return
-        old = result_files.spec_digest(read_json(path))
-        if old != result_files.spec_digest(dict(spec_doc)):
+        old = keys.run_key(read_json(path))
+        if old != keys.run_key(spec_doc):
             target = run_dir.with_name(f"{run_dir.name}.stale-{old[:12]}")
             if target.exists():
                 import shutil
@@ -178,15 +190,41 @@ class AgentRunner:
             run_dir.rename(target)
 
     def _eval_key(self, row: Row, split: str, observations: str, limit: int) -> str:
-        """Digest of everything an evaluation's numbers depend on (run spec, spaces, source, episodes, code)."""
+        """keys.evaluation_key of evaluation_doc (the checkpoint and the predictor export are recorded beside the key)."""
         world = self.world(row.dataset, observations, row.sliding)
         episodes = Path(world.episode_files()[split])
-        run_spec_doc = read_json(self.run_dir(row) / "spec.json") if row.trained else {}
-        doc = {"row": asdict(row) | {"row": "", "label": "", "group": ""}, "split": split, "observations": observations,
-               "lattice_spacing": self.profile.training.lattice_spacing, "limit": int(limit), "seed": self.seed,
-               "run_spec": run_spec_doc, "episodes": hashlib.sha256(episodes.read_bytes()).hexdigest(),
-               "code": code_version(*EVAL_CODE), "profile_env": asdict(self.profile.env)}
-        return result_files.spec_digest(doc)
+        run_doc = read_json(self.run_dir(row) / "spec.json") if row.trained else {}
+        return keys.evaluation_key(evaluation_doc(self.profile, row, split, observations, limit, self.seed, run_doc,
+                                                  hashlib.sha256(episodes.read_bytes()).hexdigest()))
+
+    @staticmethod
+    def _needs_predictor(row: Row) -> bool:
+        """Whether the row's evaluation uses the waypoint predictor."""
+        from vlnrepro.agents.action_spaces import action_space
+
+        return action_space(row.evaluated_actions).needs_predictor
+
+    def _local_inputs(self, row: Row) -> dict[str, str]:
+        """Digests of the checkpoint (`best.pt` tensors) and predictor export this machine would evaluate the row with;
+        an input this machine does not have is left out (it cannot differ from the recorded one)."""
+        out: dict[str, str] = {}
+        best = self.run_dir(row) / "best.pt"
+        if row.trained and best.exists():
+            from vlnrepro.training.checkpoint import load_checkpoint
+
+            out["checkpoint"] = keys.tensors_digest(load_checkpoint(best)["model"])
+        if self._needs_predictor(row) and self._factory is None and exported_predictor_exists(self.cache_dir):
+            out["predictor_weights"] = predictor_weights_digest(self.world(row.dataset).predictor())
+        return out
+
+    def _entry_name(self, index: Mapping[str, Any], name: str, key: str, local: Mapping[str, str]) -> str:
+        """The evaluations.json entry of an evaluation: `name`, unless that entry holds one of the same key made with
+        another checkpoint or predictor export than this machine's (then `name@<digest of local inputs>`: a new entry,
+        the recorded one is never overwritten)."""
+        entry = index.get(name, {})
+        if entry.get("key") != key or all(entry.get(k) == v for k, v in local.items()):
+            return name
+        return f"{name}@{result_files.spec_digest(dict(local))[:8]}"
 
     def actor(self, row: Row, out: Path, world: Any) -> tuple[Any, Any, str, str, Any]:
         """What runs a row's episodes in a World: (action space capped as in training, trained policy or None, agent
@@ -214,10 +252,11 @@ class AgentRunner:
         out = self.run_dir(row)
         if row.trained:
             self.train(row)
-        name = row.split_name(split, obs, self.profile.training.observations)
         key = self._eval_key(row, split, obs, limit)
         index_path = out / "evaluations.json"
         index = read_json(index_path) if index_path.exists() else {}
+        local = self._local_inputs(row)
+        name = self._entry_name(index, row.split_name(split, obs, self.profile.training.observations), key, local)
         extra = extra_stats_path(out, name)
         if index.get(name, {}).get("key") == key and result_files.result_paths(out, name)["stats_ep"].exists() \
                 and (extra.exists() or not extras):
@@ -238,9 +277,11 @@ class AgentRunner:
         index = read_json(index_path) if index_path.exists() else {}
         index[name] = {"key": key, "episodes": len(per_episode), "seconds": round(seconds, 2), "observations": obs,
                        "machine": machine_label()}  # provenance, not part of the key
+        if policy is not None:  # the inputs beside the key: which weights and which export were evaluated
+            index[name]["checkpoint"] = keys.tensors_digest(policy.state_dict())
         digest = predictor_weights_digest(predictor)  # "" without a predictor
         if digest:
-            index[name]["predictor_weights"] = digest  # provenance (which export), not part of the key
+            index[name]["predictor_weights"] = digest
         atomic_write_json(index_path, index)
         return read_stats_with_extras(out, name)
 
@@ -268,7 +309,7 @@ class AgentRunner:
             if row.trained:
                 self.train(row)
             name = f"time:{row.split_name(split)}:{int(n)}"
-            key = result_files.spec_digest({"evaluation": self._eval_key(row, split, "exact", n), "pose_cache": False})
+            key = timing_key(self._eval_key(row, split, "exact", n))
             index_path = self.run_dir(row) / "evaluations.json"
             cached = (read_json(index_path) if index_path.exists() else {}).get(name, {})
             if cached.get("key") == key and not retime:
@@ -292,10 +333,13 @@ class AgentRunner:
                     eid = str(t.tasks[i].episode.episode_id)
                     t.wall[eid], t.cpu[eid] = time.perf_counter() - t0, time.process_time() - c0
         for world in {id(t.world): t.world for t in todo if t.row.trained}.values():  # trained agents observe (oracles need not)
-            bypass = getattr(world, "_features", None)
-            if self._factory is None and (not isinstance(bypass, _uncached_class()) or not bypass.stats["misses"]):
-                raise RuntimeError("timing: the World's pose cache was not bypassed (World.observe_exact no longer uses "
-                                   "`_features`?); the Times would be partly cache reads")
+            if self._factory is None:
+                from vlnrepro.encoders import UncachedFeatureCache
+
+                bypass = world.pose_feature_cache()
+                if not isinstance(bypass, UncachedFeatureCache) or not bypass.stats["misses"]:
+                    raise RuntimeError("timing: the World's pose cache was not bypassed (World.observe_exact no longer uses "
+                                       "pose_feature_cache?); the Times would be partly cache reads")
         together = [t.row.row for t in todo]
         for t in todo:
             index_path = self.run_dir(t.row) / "evaluations.json"
@@ -330,26 +374,6 @@ class AgentRunner:
 
 
 @functools.cache
-def _uncached_class() -> type:
-    """FeatureCache without its disk reads, disk writes and memory (built on first use: encoders import torch)."""
-    from vlnrepro.encoders.features import FeatureCache
-
-    class UncachedFeatures(FeatureCache):
-        def _read(self, key: str) -> None:
-            return None
-
-        def _write(self, key: str, features: Any) -> None:
-            return None
-
-    return UncachedFeatures
-
-
-def uncached_features(encoder_version: str) -> Any:
-    """A FeatureCache for timing that renders and encodes every pose: nothing read from or written to disk, nothing
-    remembered (memory_items=0), so each request takes FeatureCache's own miss path."""
-    return _uncached_class()("unused", encoder_version, memory_items=0)
-
-
 def _loadavg() -> float:
     """The 1-minute load average (NaN where the platform has none)."""
     import os
@@ -370,6 +394,14 @@ def pick_rows(rows: Sequence[Row], ids: Sequence[str] | None, table: str) -> tup
         raise ValueError(f"{table} rows {unknown}: known rows are {[r.row for r in rows]}")
     wanted = {str(i) for i in ids}
     return tuple(r for r in rows if r.row in wanted)
+
+
+def exported_predictor_exists(cache_dir: str | Path) -> bool:
+    """Whether a profile cache holds an exported waypoint predictor (vlnrepro.predictor.api)."""
+    from vlnrepro.predictor.api import EXPORT_INFO, EXPORT_MODEL
+
+    folder = Path(cache_dir) / "predictor"
+    return (folder / EXPORT_INFO).exists() and (folder / EXPORT_MODEL).exists()
 
 
 def extra_stats_path(run_dir: str | Path, name: str) -> Path:
@@ -485,7 +517,7 @@ def above(stats: Mapping[str, Mapping[str, Any]], metric: str, threshold: float,
     return bootstrap_claim(f"{metric} > {threshold:g}", iv, f"{iv.estimate + threshold:.1f} over {iv.n_units} episodes")
 
 
-ORACLE_SR = 95.0  # S.oracle: an oracle agent reaches SR >= 95% in its action space (EXPERIMENTS.md §2: ~2% end outside 3 m)
+ORACLE_SR = 95.0  # S.oracle: an oracle agent reaches SR >= 95% in its action space (docs/experiments.md §2: ~2% end outside 3 m)
 ClaimSpec = tuple[str, str, Sequence[str], Callable[[], list[Claim]]]  # (id, text, rows it needs, its sub-claims)
 Part = tuple[Sequence[str], Callable[[], Claim]]  # (rows a sub-claim needs, the sub-claim)
 JUDGED_WITHOUT = "judged without them: "  # a not-run claim's note: the sub-claims whose rows have results

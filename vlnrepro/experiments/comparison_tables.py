@@ -1,4 +1,4 @@
-"""Tables 5, 6 and A2 (EXPERIMENTS.md §6): our agents beside the low-level CMA ("VLN-CE") on R2R and RxR, and RxR
+"""Tables 5, 6 and A2 (docs/experiments.md §6): our agents beside the low-level CMA ("VLN-CE") on R2R and RxR, and RxR
 agents with and without sliding. Rows are `agent_tables.Row`s; Table 5 reuses Table 4's runs (rows 4, 9 and 5:
 same `Row`s, same run ids, trained once), Table A2's no-sliding rows are Table 6's runs and its sliding rows are the
 same agents on RxR with the `sliding` variant (`Row(..., dataset="rxr", variant="sliding")`, run id
@@ -51,7 +51,7 @@ TABLE6_ROWS: tuple[Row, ...] = (Row("vlnce", "cma", "lowlevel", dataset="rxr", l
                                 Row("vlnbert", "vlnbert", "predictor-aug", dataset="rxr", label="VLN-BERT"))
 TABLE6_METHODS = {"vlnce": "VLN-CE", "cma": "Ours (CMA)", "vlnbert": "Ours (VLN-BERT)"}
 # beyond the paper: the RxR oracle (upper bound) and the random agent (floor) of each evaluated action space (no
-# training), for the sanity claims S.oracle / S.random on RxR (EXPERIMENTS.md §6)
+# training), for the sanity claims S.oracle / S.random on RxR (docs/experiments.md §6)
 TABLE6_SPACES = ("predictor", "lowlevel")
 # and the instruction-blind variant of each trained predictor-aug row (S.language on RxR: the trained agent beats it)
 TABLE6_LANGUAGE_OF: dict[str, Row] = {r.row: Row(f"no-language:{r.row}", r.agent, r.actions, variant="no-language", dataset="rxr",
@@ -144,7 +144,7 @@ def vs_paper(table: pd.DataFrame, paper: pd.DataFrame) -> pd.DataFrame:
 
 def at_least(evals: Mapping[str, Mapping[str, Any]], winner: str, loser: str, metric: str, seed: int = 0) -> Claim:
     """'metric #winner >= #loser' by paired bootstrap: held when the interval of the difference is above zero (a tie is
-    inconclusive: a bootstrap cannot show >= without a tolerance, and EXPERIMENTS.md names none)."""
+    inconclusive: a bootstrap cannot show >= without a tolerance, and docs/experiments.md names none)."""
     iv = contrast(evals, {winner: 1.0, loser: -1.0}, metric, seed)
     return bootstrap_claim(f"{metric} #{winner} >= #{loser}", iv,
                            f"{iv.estimate:+.2f} [{iv.lo:+.2f}, {iv.hi:+.2f}] over {iv.n_units} episodes")

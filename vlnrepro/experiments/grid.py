@@ -31,7 +31,7 @@ from vlnrepro.io_utils import DataError, read_json
 DONE, TRAINING, INTERRUPTED, NOT_STARTED = "done", "training", "interrupted", "not started"
 STATES = (DONE, TRAINING, INTERRUPTED, NOT_STARTED)
 UNFINISHED = (TRAINING, INTERRUPTED)  # states with training left
-DATASETS = ("r2r", "rxr")  # first part of a run id (EXPERIMENTS.md §5)
+DATASETS = ("r2r", "rxr")  # first part of a run id (docs/experiments.md §5)
 
 
 def table_rows() -> dict[str, tuple[Row, ...]]:

@@ -1,4 +1,4 @@
-"""Tables 1, 2 and A1 (EXPERIMENTS.md §6): the value of high-level actions, the fixed forward distance, and agents on
+"""Tables 1, 2 and A1 (docs/experiments.md §6): the value of high-level actions, the fixed forward distance, and agents on
 the raw MP3D-like vs the constructed graph. Rows are `agent_tables.Row`s; runs shared with Table 4 are trained once.
 
 Time columns: seconds per episode of exact inference (render + encode + act, one episode at a time, one process) on

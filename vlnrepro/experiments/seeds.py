@@ -1,6 +1,6 @@
 """Seed check of a sanity claim: the same comparison on every seed trained for both of its rows, and pooled.
 
-The grid trains seed 0 of each row (EXPERIMENTS.md §5: run id `...-s{seed}`) and a claim's verdict is computed on
+The grid trains seed 0 of each row (docs/experiments.md §5: run id `...-s{seed}`) and a claim's verdict is computed on
 those runs. A run trained with another seed (`train --seed 1`, outside the grid) and evaluated with `evaluate --run`
 leaves the same per-episode files in its own folder; the seed check reads them (it never trains or evaluates):
 for every seed whose two runs both have the split's per-episode stats, the metric of each and the paired difference,

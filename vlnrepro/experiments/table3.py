@@ -36,7 +36,7 @@ import pandas as pd
 from torch import nn
 from tqdm.auto import tqdm
 
-from vlnrepro.code_version import code_version
+from vlnrepro.encoders.features import FEATURES_BEHAVIOUR
 from vlnrepro.config import Profile, load_profile
 from vlnrepro.environment.agent import R2R_AGENT
 from vlnrepro.encoders.profile import depth_encoder_path, profile_encoder  # noqa: F401 (re-exported)
@@ -58,7 +58,7 @@ from vlnrepro.stats import bootstrap_all, ratio
 
 NOTEBOOK = "03_table3_waypoint_predictors"
 DATA_FILE = "data.npz"
-PIPELINE_VERSION = 2  # this module's own data logic (split and seed choices); library code is versioned by code_version
+PIPELINE_VERSION = 2  # this module's own data logic (split and seed choices); library code by its behaviour versions (predictor.data / train / api)
 MODEL_ROWS: dict[str, tuple[str, str]] = {  # kind -> (paper row, paper model name)
     "baseline": ("h", "Baseline (no Transformer)"),
     "unet": ("i", "U-Net"),
@@ -87,7 +87,7 @@ class Table3Config:
     num_threads: int = 1  # torch intra-op threads for the whole run (1: robust on a shared 2-core machine; 0 = leave as is)
     max_calib_houses: int = 24  # cap on the calibration houses (0 = no cap)
     train_eval_nodes: int = 3000  # the "train" columns on the nodes of seeded whole fit houses, >= this many (0 = all)
-    n_resamples: int = 10_000  # paired bootstrap of the claims (EXPERIMENTS.md §6)
+    n_resamples: int = 10_000  # paired bootstrap of the claims (docs/experiments.md §6)
 
     def __post_init__(self) -> None:
         """Validate model kinds and the calibration share."""
@@ -143,7 +143,7 @@ def benchmark_sources(profile: Profile, cache_dir: str | Path, seed: int, cfg: T
     houses = Houses(lambda sid: get_scene(sid, cache_dir / "scenes", house_cfg), R2R_AGENT, profile.env)
     encoder = profile_encoder(profile, cache_dir, seed, houses.scene)
     env = profile.env
-    render_code = code_version(*FEATURE_CODE)
+    render_code = f"features-{FEATURES_BEHAVIOUR}"  # folder of the render + encode cache (behaviour, not source)
     fcache = FeatureCache(cache_dir / "features" / render_code, encoder.version, (env.rgb_res, env.depth_res), R2R_AGENT.camera_height)
 
     def feature_fn(scene_id: str, position: np.ndarray, heading: float) -> Mapping[str, np.ndarray]:
@@ -155,7 +155,7 @@ def benchmark_sources(profile: Profile, cache_dir: str | Path, seed: int, cfg: T
                          houses, feature_fn, feature_id, encoder.dims, (profile, str(cache_dir), seed, cfg), workers)
 
 
-FEATURE_CODE = ("vlnrepro.encoders.features", "vlnrepro.encoders.rgb", "vlnrepro.encoders.depth", "vlnrepro.environment.renderer")
+FEATURE_CODE = ("vlnrepro.encoders.features", "vlnrepro.encoders.rgb", "vlnrepro.encoders.depth", "vlnrepro.environment.renderer")  # provenance
 
 
 # ------------------------------------------------------------------------------------------------ data

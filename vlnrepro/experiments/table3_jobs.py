@@ -1,7 +1,8 @@
 """The cached, parallelisable units of Table 3: one house's predictor data, one (model, seed) training run.
 
-Each unit is a RunCache entry whose spec holds everything its numbers depend on, the code version of the modules
-that produce it included (vlnrepro.code_version), so a code change rebuilds exactly the units it affects. A unit is
+Each unit is a RunCache entry whose spec holds everything its numbers depend on, the behaviour versions of the code
+that produces it included (predictor.data.DATA_BEHAVIOUR, predictor.train.TRAIN_BEHAVIOUR), bumped on purpose when that
+code changes numbers; DATA_CODE / TRAIN_CODE name the modules they cover. A unit is
 computed the same way in the notebook's process or in a worker process (`run_parallel`, spawned, one torch
 thread each): workers only fill the cache, and the caller then reads every unit back from it, so the numbers do
 not depend on the number of workers.
@@ -20,11 +21,10 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 from tqdm.auto import tqdm
 
-from vlnrepro.code_version import code_version
 from vlnrepro.experiments.cache import RunCache
-from vlnrepro.predictor.data import FeatureFn, PredictorData, build_predictor_data, concat_data
+from vlnrepro.predictor.data import DATA_BEHAVIOUR, FeatureFn, PredictorData, build_predictor_data, concat_data
 from vlnrepro.predictor.targets import TargetConfig, navmesh_ray_fn
-from vlnrepro.predictor.train import PredictorTrainConfig, torch_threads, train_predictor
+from vlnrepro.predictor.train import TRAIN_BEHAVIOUR, PredictorTrainConfig, torch_threads, train_predictor
 
 DATA_FILE = "data.npz"
 DATA_CODE = ("vlnrepro.predictor.data", "vlnrepro.predictor.targets", "vlnrepro.environment.navmesh")
@@ -50,7 +50,7 @@ def house_data_spec(scene_id: str, graph: Any, feature_id: str, target: TargetCo
     """RunCache spec of one house's predictor data."""
     return {"what": "table3/house_data", "scene": scene_id, "graph": graph_fingerprint(graph), "features": feature_id,
             "target": asdict(target), "random_heading": random_heading, "seed": house_seed(seed, scene_id),
-            "code": code_version(*DATA_CODE)}
+            "behaviour": DATA_BEHAVIOUR}
 
 
 def build_house_data(scene_id: str, graph: Any, feature_fn: FeatureFn, navmesh: Any, target: TargetConfig,
@@ -101,7 +101,7 @@ def train_spec(kind: str, train_cfg: PredictorTrainConfig, seed: int, fit: Predi
     """RunCache spec of one training run."""
     return {"what": "table3/predictor_run", "kind": kind, "train_cfg": asdict(train_cfg), "seed": seed,
             "train": fit.fingerprint(), "val": calib.fingerprint() if calib is not None else None,
-            "code": code_version(*TRAIN_CODE)}
+            "behaviour": TRAIN_BEHAVIOUR}
 
 
 def train_job(kind: str, train_cfg: PredictorTrainConfig, seed: int, spec: Mapping[str, Any], runs_root: str,

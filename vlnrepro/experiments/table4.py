@@ -1,6 +1,6 @@
 """Table 4 (graph vs predicted waypoints vs low-level) with its controls, claims and the exact-vs-lattice table.
 
-Rows 1-5 CMA, 6-10 VLN-BERT (EXPERIMENTS.md §6): trained on the graph, evaluated on the graph (#1/#6) and with
+Rows 1-5 CMA, 6-10 VLN-BERT (docs/experiments.md §6): trained on the graph, evaluated on the graph (#1/#6) and with
 predicted waypoints (#2/#7); trained with the frozen predictor (#3/#8), with waypoint augmentation (#4/#9);
 low-level (#5/#10). Controls: the oracle and the random agent of each evaluated action space and the
 no-language variants of the `predictor-aug` agents. `rows` picks which rows a run regenerates (the others are

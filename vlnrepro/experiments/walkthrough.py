@@ -388,7 +388,7 @@ def walkthrough_policy(profile: Any, results_dir: str | Path, world: Any, agent:
     spec = run_spec(profile, world.dataset, agent, actions, seed=seed)
     runs = Path(results_dir) / "runs"
     run_dir = runs / spec.run_id
-    digest = result_files.spec_digest(asdict(spec))
+    digest = spec.key
     if (run_dir / "best.pt").exists():
         try:
             _, policy = load_trained_policy(run_dir, world)
@@ -400,7 +400,7 @@ def walkthrough_policy(profile: Any, results_dir: str | Path, world: Any, agent:
     if not own:
         spec = replace(spec, epochs=1, max_train_episodes=capped_episodes(agent, actions), max_eval_episodes=CAPPED_EVAL_EPISODES)
         run_dir = runs / f"walkthrough-{spec.run_id}"
-        drop_unusable_stand_in(run_dir, result_files.spec_digest(asdict(spec)))
+        drop_unusable_stand_in(run_dir, spec.key)
     train(spec, run_dir, world, progress)
     _, policy = load_trained_policy(run_dir, world)
     source = "trained now (the profile's run)" if own else f"trained now (capped: 1 epoch, {spec.max_train_episodes} episodes)"
@@ -408,11 +408,11 @@ def walkthrough_policy(profile: Any, results_dir: str | Path, world: Any, agent:
 
 
 def holds_spec(run_dir: Path, digest: str) -> bool:
-    """Whether a run folder's spec.json has this spec digest (raises DataError / FileNotFoundError as read_json)."""
+    """Whether a run folder's spec.json has this run key (raises DataError / FileNotFoundError as read_json)."""
     from vlnrepro.io_utils import read_json
-    from vlnrepro.training import result_files
+    from vlnrepro.training.keys import run_key
 
-    return result_files.spec_digest(read_json(run_dir / "spec.json")) == digest
+    return run_key(read_json(run_dir / "spec.json")) == digest
 
 
 def drop_unusable_stand_in(run_dir: Path, digest: str) -> bool:

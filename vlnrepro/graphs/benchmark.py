@@ -29,16 +29,18 @@ from vlnrepro.graphs.construction import ConstructionConfig, construct_habitat_g
 from vlnrepro.graphs.io import read_habitat_graph, read_mp3d_connectivity, save_habitat_graph, save_mp3d_connectivity
 from vlnrepro.graphs.stats import graph_stats, stats_table
 from vlnrepro.graphs.synthesis import RawGraphConfig, synthesize_raw_graph
-from vlnrepro.code_version import code_version
 from vlnrepro.io_utils import atomic_write_json, log_cache_use, read_json
 from vlnrepro.scenes import GENERATOR_VERSION, HouseConfig, benchmark_scene_ids, get_scene
+
+
+GRAPHS_BEHAVIOUR = 1  # raw synthesis + Habitat-graph construction of the benchmark houses: bump when their graphs change
 
 
 def cache_key(profile: Profile, seed: int, raw_cfg: RawGraphConfig, cons_cfg: ConstructionConfig, agent: AgentConfig) -> str:
     """12-hex-digit hash of everything the benchmark graphs depend on."""
     spec = {"raw": raw_cfg.to_dict(), "construction": cons_cfg.to_dict(), "seed": int(seed), "agent": asdict(agent),
             "house": HouseConfig.from_profile(profile.scenes).to_dict(), "generator": GENERATOR_VERSION,
-            "navmesh_cell": profile.env.navmesh_cell, "code": code_version("vlnrepro.graphs.benchmark")}
+            "navmesh_cell": profile.env.navmesh_cell, "behaviour": GRAPHS_BEHAVIOUR}
     return hashlib.sha256(json.dumps(spec, sort_keys=True, default=list).encode()).hexdigest()[:12]
 
 

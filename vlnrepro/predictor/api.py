@@ -18,6 +18,9 @@ from vlnrepro.predictor.models import PredictorModelConfig, build_model
 from vlnrepro.predictor.nms import NMSConfig, Peak, nms
 
 CHECKPOINT_FORMAT = "vlnrepro.predictor/1"
+# the exported agents' predictor: Table 3's pipeline (split and seed choices, NMS calibration: experiments.table3) and
+# this module's decoding; with predictor.data.DATA_BEHAVIOUR and predictor.train.TRAIN_BEHAVIOUR it keys what the agents use
+EXPORT_BEHAVIOUR = 1
 
 
 @dataclass(frozen=True)

@@ -18,6 +18,7 @@ from vlnrepro.predictor.targets import RayFreeFn, TargetConfig, node_targets
 FeatureFn = Callable[[str, np.ndarray, float], Mapping[str, np.ndarray]]
 """(scene_id, position (3,), heading) -> {'rgb': (12, Drgb), 'depth': (12, Ddepth)}."""
 
+DATA_BEHAVIOUR = 1  # predictor data: nodes, targets (predictor.targets), navmesh rays: bump when the data change
 FIELDS = ("rgb", "depth", "heatmap", "obstacle", "neighbours", "position", "heading", "scene", "node")
 
 

@@ -7,7 +7,7 @@ only if its score >= ``threshold`` (default 3.0 = 30% of the target peak; calibr
 ``vlnrepro.predictor.evaluate.select_threshold``). Peaks are returned in decreasing score order; ties go to the
 lowest (k, j).
 
-``variant="released"``: our reading of the released code's NMS (SPEC 6): softmax over all 1440 cells
+``variant="released"``: our reading of the released code's NMS (docs/design.md §6): softmax over all 1440 cells
 first; the map is padded with ONE wrapped angle row on each side (122 rows; no full wrap); each of
 at most K peaks zeroes rows y-7 .. y+6 and columns x-5 .. x+4 of the padded map (asymmetric,
 clipped at the edges); peaks found in the padding rows are dropped. ``threshold`` then applies to

@@ -34,6 +34,7 @@ from vlnrepro.predictor.data import PredictorData, rotate_views
 from vlnrepro.predictor.models import KINDS, PredictorModelConfig, build_model, count_parameters, model_config_for_profile
 from vlnrepro.predictor.nms import NMSConfig
 
+TRAIN_BEHAVIOUR = 1  # predictor training and model selection: bump when a trained predictor changes
 SELECT_METRICS = ("val_loss", "val_chamfer", "val_abs_delta")
 
 

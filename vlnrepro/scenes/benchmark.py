@@ -97,8 +97,7 @@ def _cached_house(path: Path, scene_id: str, config: HouseConfig) -> Scene | Non
     except DataError:
         return None  # a broken cache entry is regenerated
     meta = scene.metadata
-    ok = (scene.scene_id == scene_id and meta.get("generator_version") == GENERATOR_VERSION and meta.get("config") == config.to_dict()
-          and meta.get("code_version") == house_code_version())
+    ok = scene.scene_id == scene_id and meta.get("generator_version") == GENERATOR_VERSION and meta.get("config") == config.to_dict()
     return scene if ok else None
 
 
@@ -112,7 +111,7 @@ def benchmark_house(scene_id: str, cache_dir: str | Path | None = None, config: 
     scene = None if path is None else _cached_house(path, sid, config)
     if scene is None:
         scene = generate_house(scene_seed(sid), config, scene_id=sid)
-        scene.metadata["code_version"] = house_code_version()  # a cached house is reused only by the same generator code
+        scene.metadata["code_version"] = house_code_version()  # provenance: the key is GENERATOR_VERSION and the config
         if path is not None:
             save_scene(scene, path.parent, stem=path.stem)
     return scene

@@ -1,4 +1,4 @@
-"""Training and evaluation: result files of a run (EXPERIMENTS.md §5) and episode-rollout evaluation.
+"""Training and evaluation: result files of a run (docs/experiments.md §5) and episode-rollout evaluation.
 
 Imitation learning, checkpoints and DDP come with the agents (a later issue); today `evaluate` runs the
 controls that need no training (`oracle`, `random`) with the `lowlevel` action space.

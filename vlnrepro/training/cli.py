@@ -29,11 +29,11 @@ def cache_dir(profile: str) -> Path:
 
 def add_train(sub: argparse._SubParsersAction) -> None:
     """`train` arguments."""
-    tr = sub.add_parser("train", help="train an agent by imitation learning (resumable; EXPERIMENTS.md §4)")
+    tr = sub.add_parser("train", help="train an agent by imitation learning (resumable; docs/experiments.md §4)")
     tr.add_argument("--profile", default="smoke", choices=PROFILES)
     tr.add_argument("--dataset", default="r2r", choices=["r2r", "rxr"])
     tr.add_argument("--agent", required=True, choices=["cma", "vlnbert"])
-    tr.add_argument("--actions", required=True, help="action space (EXPERIMENTS.md §1)")
+    tr.add_argument("--actions", required=True, help="action space (docs/experiments.md §1)")
     tr.add_argument("--variant", default="", choices=["", "no-language", "sliding"],
                     help="no-language: instruction-blind; sliding: the RxR agent with sliding on (Table A2)")
     tr.add_argument("--seed", type=int, default=0)
@@ -53,7 +53,7 @@ def train_command(args: argparse.Namespace) -> dict[str, Any]:
     from dataclasses import replace
 
     from vlnrepro.training import distributed
-    from vlnrepro.training.trainer import run_spec, train
+    from vlnrepro.training.trainer import run_spec, run_world, train
 
     offload = offload_context(args)  # checked before the process group starts
     group = distributed.init_from_env()
@@ -61,12 +61,10 @@ def train_command(args: argparse.Namespace) -> dict[str, Any]:
     profile_epochs = spec.epochs
     if args.epochs is not None:
         spec = replace(spec, epochs=int(args.epochs))
-    world = World(load_profile(args.profile), cache_dir(args.profile), 0, args.dataset, spec.observations, spec.sliding)
+    world = run_world(spec, cache_dir(args.profile))
     out = runs_root(args.profile) / run_folder(spec.run_id, spec.epochs, profile_epochs)
     if group.writer:  # which machine (re)starts this run: provenance, not part of the spec
-        from dataclasses import asdict
-
-        record_training(out, result_files.spec_digest(asdict(spec)), group.size)
+        record_training(out, spec.key, group.size)
     with offload:
         result = train(spec, out, world, progress=group.writer)
     if group.writer:
@@ -108,7 +106,7 @@ def activation_budget(args: argparse.Namespace) -> int:
 
 
 def evaluate_benchmark(args: argparse.Namespace) -> dict[str, Path]:
-    """Evaluate a trained run or a control agent on a benchmark split; writes the result files (EXPERIMENTS.md §5)."""
+    """Evaluate a trained run or a control agent on a benchmark split; writes the result files (docs/experiments.md §5)."""
     from vlnrepro.training.trainer import action_cap, evaluate_tasks, load_trained_policy, tokens_kind
 
     profile = load_profile(args.profile)
@@ -181,16 +179,13 @@ def checkpoint_of(args: argparse.Namespace) -> str:
 
 def run_spec_of(run_dir: Path) -> Any:
     """The RunSpec of a trained run folder (FileNotFoundError without spec.json, DataError naming it when malformed)."""
-    from vlnrepro.io_utils import DataError, read_json
+    from vlnrepro.io_utils import read_json
     from vlnrepro.training.trainer import RunSpec
 
     path = Path(run_dir) / "spec.json"
     if not path.exists():
         raise FileNotFoundError(f"{run_dir}: not a run folder (no spec.json); train it with python -m vlnrepro train")
-    try:
-        return RunSpec(**read_json(path))
-    except TypeError as exc:
-        raise DataError(path, "<spec>", str(exc)) from exc
+    return RunSpec.from_doc(read_json(path), path)
 
 
 def permute_instructions(tasks: list[Any], seed: int = 0) -> list[Any]:

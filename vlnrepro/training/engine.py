@@ -8,7 +8,7 @@ needs it, and the agent chooses:
   accumulated over active episode-steps and the executed action is the teacher's with probability `ratio`
   (schedule sampling), else the network's argmax; in evaluation the argmax (greedy).
 The choice is executed through the env (vlnrepro.agents.execution), recording every 0.25 m sub-step, so the
-trajectory is the predictions-file list (EXPERIMENTS.md §5). Metrics come from vlnrepro.metrics only.
+trajectory is the predictions-file list (docs/experiments.md §5). Metrics come from vlnrepro.metrics only.
 """
 
 from __future__ import annotations

@@ -7,7 +7,7 @@ radius 0.5 m as the R2R-CE `_gt` files; STOP when it says so) and `random` (seed
 actions, STOP included). An episode ends on STOP or after `max_steps` actions (default LOWLEVEL_MAX_STEPS =
 500, VLN-CE's episode limit; an oracle R2R-CE path of 20 m needs ~80 forward steps plus turns, far below it);
 an episode cut off by the limit did not call STOP, so it does not succeed. Trained agents (`cma`, `vlnbert`),
-`--run` checkpoints and the other action spaces of EXPERIMENTS.md §1 are the engine's (see above).
+`--run` checkpoints and the other action spaces of docs/experiments.md §1 are the engine's (see above).
 
 Metrics (all through `vlnrepro.metrics`): distance_to_goal and oracle_success use the geodesic distance on the
 scene's navigability grid; success = STOP called and distance_to_goal <= 3 m (`metrics.is_within`, the
@@ -45,7 +45,7 @@ DATASET_AGENTS: dict[str, AgentConfig] = {"r2r": R2R_AGENT, "rxr": RXR_AGENT}
 
 
 class NotAvailableYet(NotImplementedError):
-    """A requested agent, run or action space is specified (EXPERIMENTS.md) but not built yet."""
+    """A requested agent, run or action space is specified (docs/experiments.md) but not built yet."""
 
 
 @dataclass(frozen=True)
@@ -81,7 +81,7 @@ def check_supported(agent: str, actions: str, run: str | None = None) -> None:
         raise NotAvailableYet(f"--actions {actions}: candidate and fixed-distance action spaces need the agents issue "
                               f"(vlnrepro/agents/); available now: {', '.join(ACTIONS_NOW)}")
     if actions not in ACTIONS_NOW:
-        raise ValueError(f"unknown action space {actions!r} (EXPERIMENTS.md §1)")
+        raise ValueError(f"unknown action space {actions!r} (docs/experiments.md §1)")
 
 
 # ---------------------------------------------------------------------------------------------- policies

@@ -2,7 +2,7 @@
 
 The trainer runs one backward per batch, so autograd keeps every decision's activations until then; a VLN-BERT
 low-level batch near the 500-action cap needs more memory than two processes have on a 24 GiB machine (REPRODUCE.md,
-"Memory without a re-key"). Under `offload_activations(folder, memory_budget)` the tensors autograd saves for
+"Known limitations", Table 4 row 10). Under `offload_activations(folder, memory_budget)` the tensors autograd saves for
 backward that are large and not parameters (activations, and the per-decision inputs and features they come from)
 stay in memory while they add up to at most `memory_budget` bytes; beyond it each one is written to a file as the raw
 bytes of its storage and read back, with the same strides and offset, when backward needs it, and the file goes when

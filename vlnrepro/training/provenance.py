@@ -1,9 +1,8 @@
 """Which machine trained (or evaluated) a run: CPU model, its vector instruction sets, library versions.
 
-Two runs of one spec are bit-identical on one machine but not across machines (REPRODUCE.md, run-to-run variation),
+Two runs of one spec are bit-identical on one machine but not across machines (REPRODUCE.md, "Known limitations"),
 so a run folder records the machine of every training start in `machines.json`, and evaluation entries carry a short
-machine label. Provenance only: none of it is part of a run's or an evaluation's cache key, and this module sits
-outside the trainer's and the evaluation's code closures (importing it from there would re-key every run).
+machine label. Provenance only: none of it is part of a run's or an evaluation's key (vlnrepro.training.keys).
 """
 
 from __future__ import annotations
@@ -71,13 +70,13 @@ def record_training(run_dir: str | Path, spec_digest: str, processes: int = 1, i
 
     Nothing is written for a finished run (result.json: nothing will be trained) or a folder of another spec (the
     trainer refuses it); `from_epoch` is the number of epochs already in train_log.csv (0 for a new run)."""
-    from vlnrepro.training import result_files
+    from vlnrepro.training.keys import run_key
 
     run_dir = Path(run_dir)
     if (run_dir / "result.json").exists():
         return False
     spec_path = run_dir / "spec.json"
-    if spec_path.exists() and result_files.spec_digest(read_json(spec_path)) != spec_digest:
+    if spec_path.exists() and run_key(read_json(spec_path)) != spec_digest:
         return False
     log = run_dir / "train_log.csv"
     done = max(0, len(log.read_text().splitlines()) - 1) if log.exists() else 0

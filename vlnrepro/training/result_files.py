@@ -1,4 +1,4 @@
-"""The files an evaluated split leaves in a run folder (EXPERIMENTS.md §5), written atomically and read back validated.
+"""The files an evaluated split leaves in a run folder (docs/experiments.md §5), written atomically and read back validated.
 
 - `stats_ep_ckpt_{S}.json`: {episode_id: {steps_taken, distance_to_goal, success, oracle_success, path_length,
   collisions, spl, ndtw, sdtw}} (fractions, metres; a non-finite value, e.g. an unreachable goal, is null).
@@ -40,7 +40,7 @@ def split_name(dataset_file: str | Path, split: str | None = None) -> str:
 
 
 def run_id(dataset: str, agent: str, actions: str, seed: int, variant: str | None = None) -> str:
-    """`{dataset}-{agent}-{actions}[-{variant}]-s{seed}` (EXPERIMENTS.md §5)."""
+    """`{dataset}-{agent}-{actions}[-{variant}]-s{seed}` (docs/experiments.md §5)."""
     parts = [dataset, agent, actions] + ([variant] if variant else []) + [f"s{int(seed)}"]
     return "-".join(parts)
 

@@ -5,8 +5,10 @@ cross-entropy to the oracle over active episode-steps, AdamW, gradient clipping;
 oracle's action with probability ratio ** (epoch // decay_every + 1) (CMA 0.75, VLN-BERT 0.5, RxR VLN-BERT 0.75).
 After every epoch: greedy evaluation on (a subset of) val_seen, `train_log.csv`, `last.pt` (atomically; resuming
 from it continues the same run bit for bit) and `best.pt` when val_seen SR (then SPL) improves. A finished run
-writes `result.json` and is never repeated. Run folders: `<results>/<profile>/runs/<run_id>/` (EXPERIMENTS.md §5);
-`spec.json` there includes the code version of this trainer, so a stale run under a changed trainer is refused.
+writes `result.json` and is never repeated. Run folders: `<results>/<profile>/runs/<run_id>/` (docs/experiments.md §5);
+`spec.json` there holds the run's key (vlnrepro.training.keys: the spec, the trainer's behaviour version and the
+profile values of its inputs), so a run of other settings or another behaviour version is refused; the trainer's
+source digest (`code`) is recorded there as provenance only.
 Under torchrun the batches are split by house over the processes (vlnrepro.training.distributed); one process
 trains exactly as before.
 """
@@ -17,9 +19,9 @@ import csv
 import io
 import math
 import time
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Mapping
 
 import numpy as np
 import torch
@@ -30,21 +32,20 @@ from vlnrepro.agents.networks import PolicyConfig, build_policy
 from vlnrepro.code_version import code_version
 from vlnrepro.config import Profile, load_profile
 from vlnrepro.io_utils import DataError, atomic_write_json, atomic_write_text, read_json
-from vlnrepro.training import distributed, result_files
+from vlnrepro.training import distributed, keys, result_files
 from vlnrepro.training.checkpoint import load_checkpoint, numpy_state, restore_numpy, save_checkpoint
 from vlnrepro.training.engine import BatchConfig, run_batch
 from vlnrepro.training.world import World, agent_of, check_dataset
 
 AGENTS = ("cma", "vlnbert")
 VARIANTS = ("", "no-language", "sliding")  # sliding: an agent without sliding (RxR) trained and run with it (Table A2)
-RATIOS = {("r2r", "cma"): 0.75, ("r2r", "vlnbert"): 0.5, ("rxr", "cma"): 0.75, ("rxr", "vlnbert"): 0.75}
 TRAINER_CODE = ("vlnrepro.training.trainer", "vlnrepro.training.engine", "vlnrepro.training.distributed", "vlnrepro.agents.networks", "vlnrepro.agents.cma",
                 "vlnrepro.agents.vlnbert", "vlnrepro.agents.candidates", "vlnrepro.agents.execution", "vlnrepro.agents.oracles")
 
 
 @dataclass(frozen=True)
 class RunSpec:
-    """Everything a training run's numbers depend on (hashed into the run cache; written as spec.json)."""
+    """Everything a training run's numbers depend on (written as spec.json; keys.run_key hashes all but `code`)."""
 
     profile: str
     dataset: str
@@ -64,7 +65,9 @@ class RunSpec:
     max_actions: int = 0  # step cap of long spaces (agents.action_spaces.capped; 0 = none)
     observations: str = "lattice"  # observation source of training and model selection (vlnrepro.training.world)
     lattice_spacing: float = 0.25
-    code: str = ""
+    code: str = ""  # provenance: code_version(*TRAINER_CODE) of the trainer that wrote the spec (not in the key)
+    behaviour: int = keys.TRAINER_BEHAVIOUR
+    inputs: Mapping[str, Any] = field(default_factory=dict, hash=False)  # keys.run_inputs: upstream profile values
 
     def __post_init__(self) -> None:
         """Validate names (errors list the valid ones)."""
@@ -84,8 +87,25 @@ class RunSpec:
 
     @property
     def run_id(self) -> str:
-        """`{dataset}-{agent}-{actions}[-{variant}]-s{seed}` (EXPERIMENTS.md §5)."""
+        """`{dataset}-{agent}-{actions}[-{variant}]-s{seed}` (docs/experiments.md §5)."""
         return result_files.run_id(self.dataset, self.agent, self.actions, self.seed, self.variant or None)
+
+    @property
+    def key(self) -> str:
+        """The run's key (keys.run_key of its spec document)."""
+        return keys.run_key(asdict(self))
+
+    @classmethod
+    def from_doc(cls, doc: Mapping[str, Any], path: Path | str = "spec.json") -> "RunSpec":
+        """The spec of a spec.json document (provenance keys beside the spec ignored; DataError naming the field)."""
+        names = {f.name for f in fields(cls)}
+        unknown = sorted(set(doc) - names - set(keys.PROVENANCE))
+        if unknown:
+            raise DataError(path, unknown[0], f"not a field of a run spec (known: {sorted(names)})")
+        try:
+            return cls(**{k: v for k, v in doc.items() if k in names})
+        except (TypeError, ValueError) as exc:
+            raise DataError(path, "<spec>", str(exc)) from exc
 
 
 def oracle_ratio(base: float, epoch: int, decay_every: int = 5) -> float:
@@ -98,10 +118,18 @@ def run_spec(profile: Profile | str, dataset: str, agent: str, actions: str, var
     prof = load_profile(profile) if isinstance(profile, str) else profile
     t = prof.training
     lr = t.lr_cma if agent == "cma" else t.lr_vlnbert
+    space = action_space(actions)
     return RunSpec(prof.name, dataset, agent, actions, variant, seed, t.epochs, t.batch_size, lr,
-                   ratio=RATIOS.get((dataset, agent), 0.75), max_train_episodes=t.max_episodes_train,
+                   ratio=t.ratio(dataset, agent), max_train_episodes=t.max_episodes_train,
                    max_eval_episodes=t.max_episodes_eval, max_actions=action_cap(prof), observations=t.observations, lattice_spacing=t.lattice_spacing,
-                   code=code_version(*TRAINER_CODE))
+                   code=code_version(*TRAINER_CODE), inputs=keys.run_inputs(prof, space.needs_predictor))
+
+
+def run_world(spec: RunSpec, cache_dir: str | Path | None = None) -> World:
+    """The World a run trains and is evaluated in: its profile's benchmark, with the observation source, lattice spacing
+    and motion rule of its spec (`cache_dir` defaults to results/<profile>/cache)."""
+    cache = Path("results") / spec.profile / "cache" if cache_dir is None else Path(cache_dir)
+    return World(load_profile(spec.profile), cache, 0, spec.dataset, spec.observations, spec.sliding, spec.lattice_spacing)
 
 
 def action_cap(profile: Profile) -> int:
@@ -112,13 +140,13 @@ def action_cap(profile: Profile) -> int:
 
 
 def policy_config(spec: RunSpec, world: World) -> PolicyConfig:
-    """Network sizes for a run (smoke: tiny; otherwise the defaults), sized to the world's features and vocabulary."""
+    """Network sizes for a run (the profile's `training.network` recorded in the spec's inputs, else the defaults), sized
+    to the world's features and vocabulary."""
     dims = world.feature_dims
     vocab = _vocab_size(world)
     base = PolicyConfig(vocab_size=vocab, rgb_dim=dims["rgb"], depth_dim=dims["depth"], no_language=spec.variant == "no-language")
-    if spec.profile == "smoke":
-        return replace(base, modality_dim=32, word_embedding_dim=32, hidden_dim=64, bert_cross_layers=1, language_no_grad=True)
-    return base
+    sizes = {k: v for k, v in dict(spec.inputs.get("network") or {}).items() if v is not None}
+    return replace(base, **sizes)
 
 
 def _vocab_size(world: World) -> int:
@@ -160,7 +188,7 @@ def train(spec: RunSpec, run_dir: str | Path, world: World | None = None, progre
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     spec_doc = asdict(spec)
-    spec_hash = result_files.spec_digest(spec_doc)
+    spec_hash = keys.run_key(spec_doc)
     if group.writer:
         _check_spec(run_dir, spec_doc, spec_hash)
     if group.size > 1:
@@ -168,8 +196,7 @@ def train(spec: RunSpec, run_dir: str | Path, world: World | None = None, progre
         _check_spec(run_dir, spec_doc, spec_hash, write=False)
     if (run_dir / "result.json").exists():
         return read_json(run_dir / "result.json")
-    world = world or World(load_profile(spec.profile), Path("results") / spec.profile / "cache", 0, spec.dataset, spec.observations,
-                           spec.sliding)
+    world = world or run_world(spec)
     _check_world(spec, world)
     space = capped(action_space(spec.actions), spec.max_actions)
     policy = build_run_policy(spec, world)
@@ -279,19 +306,21 @@ def _check_world(spec: RunSpec, world: World) -> None:
         raise ValueError(f"{spec.run_id}: the spec's agent has allow_sliding={not agent.allow_sliding}, the world's {agent.allow_sliding}")
     if not hasattr(world, "observations"):
         return
-    spacing = world.profile.training.lattice_spacing
+    spacing = getattr(world, "lattice_spacing", spec.lattice_spacing)
     if world.observations != spec.observations or (spec.observations == "lattice" and spacing != spec.lattice_spacing):
         raise ValueError(f"{spec.run_id}: the spec trains on {spec.observations} observations (spacing {spec.lattice_spacing} m) "
                          f"but the world gives {world.observations} (spacing {spacing} m)")
 
 
 def _check_spec(run_dir: Path, spec_doc: dict[str, Any], spec_hash: str, write: bool = True) -> None:
-    """Write spec.json, or refuse a run folder that holds another spec (a changed code version included)."""
+    """Write spec.json, or refuse a run folder that holds another run (other settings, inputs or behaviour version;
+    the provenance keys, e.g. the source digest `code`, do not count)."""
     path = run_dir / "spec.json"
     if path.exists() or not write:
         old = read_json(path)
-        if result_files.spec_digest(old) != spec_hash:
-            changed = sorted(k for k in set(old) | set(spec_doc) if old.get(k) != spec_doc.get(k))
+        if keys.run_key(old) != spec_hash:
+            new = keys.keyed(spec_doc)
+            changed = sorted(k for k in set(keys.keyed(old)) | set(new) if old.get(k) != new.get(k))
             raise DataError(path, changed[0] if changed else "<spec>",
                             f"this run folder holds another run (differs in {changed}); remove it or use another folder")
         return
@@ -305,11 +334,8 @@ def load_trained_policy(run_dir: str | Path, world: World, which: str = "best") 
     if not spec_path.exists():
         raise FileNotFoundError(f"{run_dir}: not a run folder (no spec.json); train it with python -m vlnrepro train")
     doc = read_json(spec_path)
-    try:
-        spec = RunSpec(**doc)
-    except TypeError as exc:
-        raise DataError(spec_path, "<spec>", str(exc)) from exc
-    ckpt = load_checkpoint(run_dir / f"{which}.pt", result_files.spec_digest(doc))
+    spec = RunSpec.from_doc(doc, spec_path)
+    ckpt = load_checkpoint(run_dir / f"{which}.pt", keys.run_key(doc))
     policy = build_run_policy(spec, world)
     try:
         policy.load_state_dict(ckpt["model"])

@@ -58,8 +58,12 @@ class World:
     """A profile's benchmark for one dataset style: lazily built envs, graphs, features; episodes per split."""
 
     def __init__(self, profile: Profile, cache_dir: str | Path, seed: int = 0, dataset: str = "r2r", observations: str | None = None,
-                 sliding: bool | None = None):
+                 sliding: bool | None = None, lattice_spacing: float | None = None, pose_cache: bool = True):
+        """`observations` and `lattice_spacing` default to the profile's (a run's World takes them from its spec:
+        trainer.run_world); `pose_cache=False` renders and encodes at every exact observation (timing)."""
         self.profile, self.cache_dir, self.seed, self.dataset = profile, Path(cache_dir), int(seed), dataset
+        self.lattice_spacing = float(profile.training.lattice_spacing if lattice_spacing is None else lattice_spacing)
+        self.pose_cache = bool(pose_cache)
         self.body = check_dataset(dataset)  # navigability, camera, lattice: the dataset agent's
         self.agent = agent_of(dataset, sliding)  # the motion rule of the envs
         self.observations = observations or profile.training.observations
@@ -177,7 +181,7 @@ class World:
         """The LatticeStore of the profile's encoder, render settings, agent and lattice spacing (`<cache>/lattices`)."""
         from vlnrepro.encoders.lattice import LatticeConfig, LatticeSpec, LatticeStore
 
-        spec = LatticeSpec.from_env(self.profile.env, self.body, LatticeConfig(spacing=self.profile.training.lattice_spacing))
+        spec = LatticeSpec.from_env(self.profile.env, self.body, LatticeConfig(spacing=self.lattice_spacing))
         return LatticeStore(self.cache_dir / "lattices", self.encoder(), spec, progress=True)
 
     def lattice_source(self) -> Any:
@@ -210,20 +214,26 @@ class World:
 
     def observe_exact(self, scene_id: str, env: Env) -> Observation:
         """Exact panorama features at the env's pose (render + encode, cached per quantized pose)."""
-        from vlnrepro.encoders import FeatureCache, cached_panorama_features
+        from vlnrepro.encoders import cached_panorama_features
         from vlnrepro.scenes.benchmark import benchmark_id_of
 
         enc = self.encoder()
-        if self._features is None:
-            env_cfg = self.profile.env
-            self._features = FeatureCache(self.cache_dir / "features" / "agents", enc.version, (env_cfg.rgb_res, env_cfg.depth_res),
-                                          self.agent.camera_height)
         s = env.state
         sid = benchmark_id_of(scene_id)
         render = self.renderer(scene_id)
-        feats = cached_panorama_features(self._features, enc, lambda p, h: render.render_panorama(p, h, self.agent.camera_height),
+        feats = cached_panorama_features(self.pose_feature_cache(), enc, lambda p, h: render.render_panorama(p, h, self.agent.camera_height),
                                          sid, s.position, s.heading)
         return Observation(np.asarray(feats["rgb"], np.float32), np.asarray(feats["depth"], np.float32), s.position, s.heading)
+
+    def pose_feature_cache(self) -> Any:
+        """The per-pose cache of exact features (`<cache>/features/agents`; one that always computes with pose_cache=False)."""
+        if self._features is None:
+            from vlnrepro.encoders import FeatureCache, UncachedFeatureCache
+
+            enc, env_cfg = self.encoder(), self.profile.env
+            self._features = (FeatureCache(self.cache_dir / "features" / "agents", enc.version, (env_cfg.rgb_res, env_cfg.depth_res),
+                                           self.agent.camera_height) if self.pose_cache else UncachedFeatureCache(enc.version))
+        return self._features
 
     @property
     def feature_dims(self) -> dict[str, int]:
