@@ -6,7 +6,7 @@ teacher-forcing ratio, backward included, on one torch thread (as each `torchrun
 `vlnrepro.training.engine.run_batch` are timed by wrapping them in this process only (no source file changes, so no run
 is re-keyed): the observations (`World.observe`: lattice lookups), the predictor's heatmaps (`engine._heatmaps`), the
 candidates (`engine._candidates`), the teacher (`Oracle.act`), the policy's forward (`engine._act`), execution in the
-simulator (`engine._advance`), episode starts (`engine.start`: reset and the teacher's set-up) and the instruction
+simulator (`engine.advance`), episode starts (`engine.start`: reset and the teacher's set-up) and the instruction
 encoder (`encode_instruction`); `other` is the rest of `run_batch` (loss terms, greedy choice), and `backward` is
 timed around `loss.backward()`. Untrained policies act like epoch 0: episode lengths are those of its ratio.
 Nothing is written. One JSON line per batch, then the total with each part's share.
@@ -96,7 +96,7 @@ def engine_targets(world: Any, policy: Any) -> dict[str, tuple[Any, str]]:
     from vlnrepro.training import engine
 
     return {"observe": (type(world), "observe"), "heatmaps": (engine, "_heatmaps"), "candidates": (engine, "_candidates"),
-            "teacher": (Oracle, "act"), "policy_forward": (engine, "_act"), "execution": (engine, "_advance"),
+            "teacher": (Oracle, "act"), "policy_forward": (engine, "_act"), "execution": (engine, "advance"),
             "episode_start": (engine, "start"), "instruction": (policy, "encode_instruction")}
 
 

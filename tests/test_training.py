@@ -97,6 +97,39 @@ def test_kill_and_resume_is_bit_identical(world, tmp_path) -> None:
     assert trainer.train(s, tmp_path / "a", world, progress=False) == full  # finished: never repeated
 
 
+@pytest.mark.parametrize("kill_after", [1, 3])  # inside epoch 0; inside epoch 1 (2 batches of 4 episodes per epoch)
+def test_kill_mid_epoch_and_resume_is_bit_identical(world, tmp_path, kill_after) -> None:
+    s = spec()
+    full = trainer.train(s, tmp_path / "a", world, progress=False)
+    part = trainer.train(s, tmp_path / "b", world, progress=False, stop_after_batches=kill_after)
+    assert part["complete"] is False and part["in_epoch"] == (kill_after - 1) // 2
+    ckpt = torch.load(tmp_path / "b" / "last.pt", weights_only=True)
+    assert ckpt["extra"]["in_epoch"]["next"] == 4 and len(ckpt["extra"]["in_epoch"]["losses"]) == 1
+    resumed = trainer.train(s, tmp_path / "b", world, progress=False)
+    strip = lambda log: [{k: v for k, v in r.items() if k != "seconds"} for r in log]  # noqa: E731
+    assert strip(full["log"]) == strip(resumed["log"]) and full["best_epoch"] == resumed["best_epoch"]
+    for name in ("last.pt", "best.pt"):
+        a = torch.load(tmp_path / "a" / name, weights_only=True)["model"]
+        b = torch.load(tmp_path / "b" / name, weights_only=True)["model"]
+        assert all(torch.equal(a[k], b[k]) for k in a), name
+
+
+def test_checkpoints_inside_an_epoch_by_batch_count(world, tmp_path) -> None:
+    seen = []
+    original = trainer.save_checkpoint
+
+    def spy(path, **kw):
+        seen.append((Path(path).name, kw["epoch"], (kw.get("extra") or {}).get("in_epoch", {}).get("next")))
+        return original(path, **kw)
+
+    trainer.save_checkpoint = spy
+    try:
+        trainer.train(spec(epochs=1), tmp_path / "r", world, progress=False, checkpoint=trainer.CheckpointEvery(batches=1, minutes=0))
+    finally:
+        trainer.save_checkpoint = original
+    assert ("last.pt", 0, 4) in seen and seen[-1] == ("last.pt", 1, None)  # one inside the epoch, then the epoch's own
+
+
 def test_run_folder_refuses_another_spec_and_corrupt_checkpoints(world, tmp_path) -> None:
     trainer.train(spec(epochs=1), tmp_path / "r", world, progress=False)
     with pytest.raises(DataError, match="epochs"):

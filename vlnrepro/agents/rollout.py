@@ -7,15 +7,15 @@ the start included, `stop` True on the last entry when the policy called STOP. T
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any, Callable, Hashable
+from dataclasses import dataclass, field
+from typing import Any, Callable, Hashable, Protocol
 
 import networkx as nx
 import numpy as np
 
 from vlnrepro.agents.action_spaces import ActionSpace
 from vlnrepro.agents.candidates import build_candidates, nearest_node
-from vlnrepro.agents.execution import execute
+from vlnrepro.agents.execution import ExecutionResult, execute
 from vlnrepro.agents.types import N_VIEWS, SELECT, Candidates, Observation
 from vlnrepro.environment.env import Env
 
@@ -46,9 +46,56 @@ def blank_observation(env: Env, dim: int = 1) -> Observation:
     return Observation(z, z, s.position, s.heading)
 
 
-def _entry(position: np.ndarray, heading: float, stop: bool = False) -> dict[str, Any]:
+def trajectory_entry(position: np.ndarray, heading: float, stop: bool = False) -> dict[str, Any]:
     """One predictions-file entry."""
     return {"position": [float(v) for v in position], "heading": float(heading), "stop": bool(stop)}
+
+
+class EpisodeTally(Protocol):
+    """What an episode in flight has done so far (the engine's Live, the walkthrough's, run_episode's Tally)."""
+
+    trajectory: list[dict[str, Any]]
+    node: Hashable | None
+    done: bool
+    stopped: bool
+    decisions: int
+    actions: int
+    collisions: int
+    escapes: int
+    prev: Any
+
+
+@dataclass
+class Tally:
+    """An EpisodeTally of its own (run_episode)."""
+
+    trajectory: list[dict[str, Any]]
+    node: Hashable | None = None
+    done: bool = False
+    stopped: bool = False
+    decisions: int = 0
+    actions: int = 0
+    collisions: int = 0
+    escapes: int = 0
+    prev: Any = field(default=None)
+
+
+def record_decision(tally: EpisodeTally, space: ActionSpace, res: ExecutionResult, prev: Any) -> None:
+    """Add an executed decision to an episode: counters (a STOP is an action; a blocked step without sub-steps is a
+    collision), node, sub-steps, previous action, and the end (STOP, or the space's decision limit). The one place
+    this bookkeeping lives."""
+    tally.decisions += 1
+    tally.actions += res.n_actions + int(res.stopped)
+    tally.escapes += res.escapes
+    tally.collisions += sum(res.collisions) + int(res.collided and not res.steps)
+    tally.node = res.node if res.node is not None else tally.node
+    tally.trajectory += [trajectory_entry(st.position, st.heading) for st in res.steps]
+    tally.prev = prev
+    if res.stopped:
+        tally.stopped = tally.done = True
+        tally.trajectory[-1]["stop"] = True
+    elif tally.decisions >= space.max_steps:
+        tally.done = True
 
 
 def run_episode(space: ActionSpace, env: Env, policy: ChoiceFn, *, observe: Callable[[Env], Observation] = blank_observation,
@@ -57,23 +104,17 @@ def run_episode(space: ActionSpace, env: Env, policy: ChoiceFn, *, observe: Call
                 rng: np.random.Generator | None = None) -> EpisodeResult:
     """Run from env's current state until STOP or the space's step limit (module doc)."""
     s = env.state
-    traj = [_entry(s.position, s.heading)]
     if space.needs_graph and node is None:
         node = nearest_node(graph, s.position, env.navmesh)
-    stopped, n, actions, collisions, escapes = False, 0, 0, 0, 0
-    while n < space.max_steps and not stopped:
+    t = Tally([trajectory_entry(s.position, s.heading)], node)
+    while not t.done:
         obs = observe(env)
         cands = None
         if space.kind == SELECT:
             hm = heatmap(obs) if heatmap is not None and space.needs_predictor else None
-            cands = build_candidates(space, obs, graph=graph, node=node, navmesh=env.navmesh, predictor=predictor,
+            cands = build_candidates(space, obs, graph=graph, node=t.node, navmesh=env.navmesh, predictor=predictor,
                                      heatmap=hm, training=training, rng=rng)
-        res = execute(space, env, cands, policy(obs, cands, node), graph=graph, node=node)
-        n, actions, escapes = n + 1, actions + res.n_actions, escapes + res.escapes
-        collisions += sum(res.collisions) + int(res.collided and not res.steps)
-        node = res.node if res.node is not None else node
-        traj += [_entry(st.position, st.heading) for st in res.steps]
-        stopped = res.stopped
-    if stopped:
-        traj[-1]["stop"] = True
-    return EpisodeResult(tuple(traj), stopped, n, actions, collisions, escapes)
+        choice = policy(obs, cands, t.node)
+        res = execute(space, env, cands, choice, graph=graph, node=t.node)
+        record_decision(t, space, res, cands.features[choice] if cands is not None else choice + 1)
+    return EpisodeResult(tuple(t.trajectory), t.stopped, t.decisions, t.actions, t.collisions, t.escapes)

@@ -14,7 +14,7 @@ capped run in `runs/walkthrough-<run_id>`, so it never collides with the real on
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable, Hashable, Mapping, Sequence
 
@@ -25,10 +25,10 @@ import torch
 from vlnrepro import metrics
 from vlnrepro.agents.action_spaces import ActionSpace, action_space
 from vlnrepro.agents.candidates import build_candidates
-from vlnrepro.agents.execution import STUCK_MOVE, ExecutionResult, SubStep, execute, simulate
+from vlnrepro.agents.execution import STUCK_MOVE, ExecutionResult, SubStep, simulate
 from vlnrepro.agents.networks import logit_to_candidate_index, pad_candidates
 from vlnrepro.agents.random_policy import random_action
-from vlnrepro.agents.rollout import blank_observation
+from vlnrepro.agents.rollout import blank_observation, record_decision
 from vlnrepro.agents.types import SELECT, Candidates, Observation
 from vlnrepro.environment import Env
 from vlnrepro.predictor.geometry import ANGLE_BIN, DIST_BIN, polar_to_world
@@ -142,32 +142,9 @@ def policy_step(policy: Any, ctx: Any, state: Any, obs: Observation, cands: Cand
     return int(best[0]), state, {k: v[0].detach().numpy() for k, v in extras.items()}
 
 
-def _entry(position: np.ndarray, heading: float) -> dict[str, Any]:
-    """One predictions-file entry (as the engine writes it)."""
-    return {"position": [float(v) for v in position], "heading": float(heading), "stop": False}
-
-
 def advance(live: engine.Live, space: ActionSpace, cands: Candidates | None, choice: int) -> ExecutionResult:
-    """Execute a choice and update the episode's counters exactly as the engine does; returns the ExecutionResult."""
-    res = execute(space, live.env, cands, choice, graph=live.graph, node=live.node)
-    count_result(live, space, res, cands.features[choice] if cands is not None else choice + 1)
-    return res
-
-
-def count_result(live: engine.Live, space: ActionSpace, res: ExecutionResult, prev: Any) -> None:
-    """Add an executed decision to the episode as the engine does: counters, node, sub-steps, previous action, end."""
-    live.decisions += 1
-    live.actions += res.n_actions + int(res.stopped)
-    live.escapes += res.escapes
-    live.collisions += sum(res.collisions) + int(res.collided and not res.steps)
-    live.node = res.node if res.node is not None else live.node
-    live.trajectory += [_entry(st.position, st.heading) for st in res.steps]
-    live.prev = prev
-    if res.stopped:
-        live.stopped = live.done = True
-        live.trajectory[-1]["stop"] = True
-    elif live.decisions >= space.max_steps:
-        live.done = True
+    """Execute a choice and record it as the engine does (it is the engine's step); returns the ExecutionResult."""
+    return engine.advance(live, space, cands, choice)
 
 
 @dataclass
@@ -329,7 +306,7 @@ def walk_segment(live: engine.Live, space: ActionSpace, segment: Sequence[Mappin
     end = steps[-1]
     live.env.teleport(end.position, end.heading)
     res = ExecutionResult(steps, end.position, end.heading, n_actions=len(steps) + 1)
-    count_result(live, space, res, None)
+    record_decision(live, space, res, None)
     return res
 
 
@@ -382,7 +359,6 @@ def walkthrough_policy(profile: Any, results_dir: str | Path, world: Any, agent:
                        progress: bool = False) -> tuple[Any, dict[str, Any]]:
     """(eval-mode network, info) of the profile's trained run; when missing, trains the smallest run that shows the idea."""
     from vlnrepro.io_utils import DataError
-    from vlnrepro.training import result_files
     from vlnrepro.training.trainer import load_trained_policy, run_spec, train
 
     spec = run_spec(profile, world.dataset, agent, actions, seed=seed)

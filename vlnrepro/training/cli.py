@@ -40,6 +40,9 @@ def add_train(sub: argparse._SubParsersAction) -> None:
     tr.add_argument("--epochs", type=int, default=None,
                     help="override the profile's epochs; another number than the profile's trains into <run_id>-e<N>/, "
                          "outside the grid, so the grid's run of the profile's spec is left alone")
+    tr.add_argument("--checkpoint-minutes", type=float, default=5.0, metavar="M",
+                    help="write last.pt inside an epoch every M minutes (default 5; 0: only after each epoch); a run killed "
+                         "anywhere resumes from it bit for bit")
     tr.add_argument("--offload-activations", default=None, metavar="DIR",
                     help="keep large activations saved for backward in files under DIR instead of memory (the same numbers, "
                          "bit for bit; for long unrolls that do not fit: vlnrepro.training.offload)")
@@ -53,7 +56,7 @@ def train_command(args: argparse.Namespace) -> dict[str, Any]:
     from dataclasses import replace
 
     from vlnrepro.training import distributed
-    from vlnrepro.training.trainer import run_spec, run_world, train
+    from vlnrepro.training.trainer import CheckpointEvery, run_spec, run_world, train
 
     offload = offload_context(args)  # checked before the process group starts
     group = distributed.init_from_env()
@@ -66,7 +69,8 @@ def train_command(args: argparse.Namespace) -> dict[str, Any]:
     if group.writer:  # which machine (re)starts this run: provenance, not part of the spec
         record_training(out, spec.key, group.size)
     with offload:
-        result = train(spec, out, world, progress=group.writer)
+        every = CheckpointEvery(minutes=max(0.0, float(getattr(args, "checkpoint_minutes", 5.0))))
+        result = train(spec, out, world, progress=group.writer, checkpoint=every)
     if group.writer:
         print(f"{spec.run_id}: {out} ({result.get('epochs_done')} epochs, best epoch {result.get('best_epoch')})"
               + (f" on {group.size} processes" if group.size > 1 else ""))

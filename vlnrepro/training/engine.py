@@ -22,10 +22,11 @@ import torch
 from vlnrepro import metrics
 from vlnrepro.agents.action_spaces import ActionSpace
 from vlnrepro.agents.candidates import build_candidates, nearest_node
-from vlnrepro.agents.execution import execute
+from vlnrepro.agents.execution import ExecutionResult, execute
 from vlnrepro.agents.networks import Policy, candidate_to_logit_index, logit_to_candidate_index, pad_candidates
 from vlnrepro.agents.oracles import Oracle, snapped_geodesic
 from vlnrepro.agents.random_policy import random_action
+from vlnrepro.agents.rollout import record_decision, trajectory_entry
 from vlnrepro.agents.types import LOWLEVEL, N_VIEWS, SELECT, Candidates, Observation
 from vlnrepro.data.episodes import episode_record
 from vlnrepro.environment import Env
@@ -62,18 +63,13 @@ class EpisodeOutcome:
     stats: dict[str, Any]
 
 
-def _entry(position: np.ndarray, heading: float, stop: bool = False) -> dict[str, Any]:
-    """One predictions-file entry."""
-    return {"position": [float(v) for v in position], "heading": float(heading), "stop": bool(stop)}
-
-
 def start(task: EpisodeTask, env: Env, space: ActionSpace, graph: Any, dataset: str) -> Live:
     """Reset the env to the episode's start and set up its teacher."""
     env.reset(episode_record(task.episode), render=False)
     s = env.state
     node = nearest_node(graph, s.position, env.navmesh) if space.needs_graph else None
     oracle = Oracle(space, env, task.goal, graph=graph, reference_path=task.reference, dataset=dataset)
-    return Live(task, env, oracle, graph, node, [_entry(s.position, s.heading)])
+    return Live(task, env, oracle, graph, node, [trajectory_entry(s.position, s.heading)])
 
 
 def episode_stats(live: Live) -> dict[str, Any]:
@@ -140,7 +136,7 @@ def run_batch(tasks: Sequence[EpisodeTask], space: ActionSpace, world: Any, cfg:
             else:
                 choices = greedy
         for lv, c, choice in zip(live, cands, choices):
-            _advance(lv, space, c, int(choice))
+            advance(lv, space, c, int(choice))
     for lv in lives:
         if not lv.done:
             lv.done = True  # cut off by the step limit: no STOP, no success
@@ -217,18 +213,8 @@ def _greedy(space: ActionSpace, logits: torch.Tensor, row_of: dict[int, int], li
     return logit_to_candidate_index(best, k, logits.shape[1] - 1).tolist()
 
 
-def _advance(lv: Live, space: ActionSpace, cands: Candidates | None, choice: int) -> None:
-    """Execute a choice, record its sub-steps, update node / counters / previous action."""
+def advance(lv: Live, space: ActionSpace, cands: Candidates | None, choice: int) -> ExecutionResult:
+    """Execute one decision of an episode and record it (agents.rollout.record_decision); returns its result."""
     res = execute(space, lv.env, cands, choice, graph=lv.graph, node=lv.node)
-    lv.decisions += 1
-    lv.actions += res.n_actions + int(res.stopped)
-    lv.escapes += res.escapes
-    lv.collisions += sum(res.collisions) + int(res.collided and not res.steps)
-    lv.node = res.node if res.node is not None else lv.node
-    lv.trajectory += [_entry(st.position, st.heading) for st in res.steps]
-    lv.prev = cands.features[choice] if cands is not None else choice + 1
-    if res.stopped:
-        lv.stopped = lv.done = True
-        lv.trajectory[-1]["stop"] = True
-    elif lv.decisions >= space.max_steps:
-        lv.done = True
+    record_decision(lv, space, res, cands.features[choice] if cands is not None else choice + 1)
+    return res

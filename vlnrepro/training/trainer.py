@@ -108,6 +108,15 @@ class RunSpec:
             raise DataError(path, "<spec>", str(exc)) from exc
 
 
+@dataclass(frozen=True)
+class CheckpointEvery:
+    """When the trainer writes `last.pt` inside an epoch: after every `batches` batches (0: never by count) or once
+    `minutes` have passed since the last checkpoint (0: never by time). Not part of a run: the numbers do not change."""
+
+    batches: int = 0
+    minutes: float = 5.0
+
+
 def oracle_ratio(base: float, epoch: int, decay_every: int = 5) -> float:
     """Probability of executing the oracle's action in an epoch: base ** (epoch // decay_every + 1)."""
     return float(base) ** (epoch // decay_every + 1)
@@ -179,11 +188,15 @@ def _log_csv(rows: list[dict[str, Any]]) -> str:
 
 
 def train(spec: RunSpec, run_dir: str | Path, world: World | None = None, progress: bool = True,
-          stop_after: int | None = None) -> dict[str, Any]:
+          stop_after: int | None = None, checkpoint: CheckpointEvery | None = None, stop_after_batches: int | None = None
+          ) -> dict[str, Any]:
     """Train (or resume, or return the finished) run into run_dir; returns result.json's content.
 
-    stop_after: stop once this many epochs are done in total (an interruption, for tests). Under an initialized
-    process group (torchrun) every process calls this; rank 0 writes the files."""
+    `last.pt` is written after every epoch and inside one (`checkpoint`: every N batches or M minutes, default
+    CheckpointEvery()), holding the position in the epoch's episode order, the losses so far and every process's
+    generators, so a run killed anywhere resumes bit for bit. stop_after: stop once this many epochs are done in
+    total; stop_after_batches: stop after this many batches of this call, right after a checkpoint (interruptions, for
+    tests). Under an initialized process group (torchrun) every process calls this; rank 0 writes the files."""
     group = distributed.current()
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -207,7 +220,7 @@ def train(spec: RunSpec, run_dir: str | Path, world: World | None = None, progre
     roll = np.random.default_rng([spec.seed, 7, 1 + group.rank])
     torch.manual_seed(spec.seed * 1009 + 1 + group.rank)
     log: list[dict[str, Any]] = []
-    epoch0, best = 0, None
+    epoch0, best, resume = 0, None, None
     last = run_dir / "last.pt"
     if last.exists():
         ckpt = load_checkpoint(last, spec_hash)
@@ -216,6 +229,7 @@ def train(spec: RunSpec, run_dir: str | Path, world: World | None = None, progre
         torch.set_rng_state(ckpt["torch_rng"])
         rng, log, epoch0 = restore_numpy(ckpt["numpy_rng"]), list(ckpt["log"]), int(ckpt["epoch"])
         best = ckpt.get("extra", {}).get("best")
+        resume = ckpt.get("extra", {}).get("in_epoch")  # None: written after a whole epoch
         roll = _restore_rank(last, ckpt, group)
     predictor = world.predictor() if space.needs_predictor else None
     tasks = world.tasks("train", tokens_kind(spec.agent), spec.max_train_episodes)
@@ -223,13 +237,28 @@ def train(spec: RunSpec, run_dir: str | Path, world: World | None = None, progre
     owners = distributed.house_owners([t.episode.scene_id for t in tasks + val], group.size)
     val_mine = distributed.mine(val, owners, group)
     end = spec.epochs if stop_after is None else min(spec.epochs, stop_after)
+    every = checkpoint or CheckpointEvery()
+    batches_run, since = 0, time.perf_counter()
+
+    def save_last(epoch: int, in_epoch: dict[str, Any] | None) -> None:
+        """last.pt after `epoch` whole epochs (+ the position inside the next one); every process's generators."""
+        extra = {"best": best, "ranks": distributed.gather({"numpy": numpy_state(roll), "torch": torch.get_rng_state()}, group)}
+        if in_epoch is not None:
+            extra["in_epoch"] = in_epoch
+        if group.writer:
+            save_checkpoint(last, spec_hash=spec_hash, epoch=epoch, model=policy, optimizer=opt, rng=rng, log=log, extra=extra)
+
     for epoch in range(epoch0, end):
         t0 = time.perf_counter()
         ratio = oracle_ratio(spec.ratio, epoch, spec.decay_every)
-        order = rng.permutation(len(tasks))
+        if resume is not None:  # inside this epoch: its order, position, losses and time so far
+            order, first, losses = np.asarray(resume["order"], np.int64), int(resume["next"]), list(resume["losses"])
+            t0 -= float(resume["seconds"])
+            resume = None
+        else:
+            order, first, losses = rng.permutation(len(tasks)), 0, []
         policy.train()
-        losses = []
-        bar = tqdm(range(0, len(order), spec.batch_size), desc=f"{spec.run_id} epoch {epoch}", leave=False,
+        bar = tqdm(range(first, len(order), spec.batch_size), desc=f"{spec.run_id} epoch {epoch}", leave=False,
                    disable=not (progress and group.writer))
         for s in bar:
             batch = distributed.mine([tasks[i] for i in order[s: s + spec.batch_size]], owners, group)
@@ -239,17 +268,24 @@ def train(spec: RunSpec, run_dir: str | Path, world: World | None = None, progre
             # it by its share of the whole batch's terms and sums the gradients
             n = sum(o.stats["decisions"] for o in outcomes) if loss is not None else 0
             total = distributed.sum_scalar(n, group)
-            if total == 0:
-                continue
-            opt.zero_grad(set_to_none=True)
-            if loss is not None:
-                (loss if n == total else loss * (n / total)).backward()
-            distributed.all_reduce_gradients(policy.parameters(), group)
-            value = float(loss.detach()) if group.size == 1 else distributed.sum_scalar(float(loss.detach()) * n / total if loss is not None else 0.0, group)
-            torch.nn.utils.clip_grad_norm_(policy.parameters(), spec.grad_clip)
-            opt.step()
-            losses.append(value)
-            bar.set_postfix(loss=f"{np.mean(losses):.3f}")
+            batches_run += 1
+            if total > 0:
+                opt.zero_grad(set_to_none=True)
+                if loss is not None:
+                    (loss if n == total else loss * (n / total)).backward()
+                distributed.all_reduce_gradients(policy.parameters(), group)
+                value = float(loss.detach()) if group.size == 1 else distributed.sum_scalar(float(loss.detach()) * n / total if loss is not None else 0.0, group)
+                torch.nn.utils.clip_grad_norm_(policy.parameters(), spec.grad_clip)
+                opt.step()
+                losses.append(value)
+                bar.set_postfix(loss=f"{np.mean(losses):.3f}")
+            stopping = stop_after_batches is not None and batches_run >= stop_after_batches
+            if s + spec.batch_size < len(order) and (stopping or _checkpoint_due(every, batches_run, since, group)):
+                save_last(epoch, {"order": order.tolist(), "next": s + spec.batch_size, "losses": losses,
+                                  "seconds": round(time.perf_counter() - t0, 3)})
+                since = time.perf_counter()
+                if stopping:
+                    return {"complete": False, "epochs_done": len(log), "in_epoch": epoch}
         stats = _select_stats(val, val_mine, space, world, policy, predictor, spec, group)
         row = {"epoch": epoch, "loss": float(np.mean(losses)) if losses else math.nan, "oracle_ratio": ratio,
                "val_seen_sr": stats["success"], "val_seen_spl": stats["spl"], "seconds": round(time.perf_counter() - t0, 3)}
@@ -258,13 +294,14 @@ def train(spec: RunSpec, run_dir: str | Path, world: World | None = None, progre
         improved = best is None or score > tuple(best["score"])
         if improved:
             best = {"epoch": epoch, "score": list(score)}
-        # every process's own generators, to resume each of them
-        extra = {"best": best, "ranks": distributed.gather({"numpy": numpy_state(roll), "torch": torch.get_rng_state()}, group)}
+        if group.writer and improved:
+            save_checkpoint(run_dir / "best.pt", spec_hash=spec_hash, epoch=epoch + 1, model=policy, optimizer=opt, rng=rng, log=log)
+        save_last(epoch + 1, None)
+        since = time.perf_counter()
         if group.writer:
-            if improved:
-                save_checkpoint(run_dir / "best.pt", spec_hash=spec_hash, epoch=epoch + 1, model=policy, optimizer=opt, rng=rng, log=log)
-            save_checkpoint(last, spec_hash=spec_hash, epoch=epoch + 1, model=policy, optimizer=opt, rng=rng, log=log, extra=extra)
             atomic_write_text(run_dir / "train_log.csv", _log_csv(log))
+        if stop_after_batches is not None and batches_run >= stop_after_batches:
+            return {"complete": False, "epochs_done": len(log)}
     if len(log) < spec.epochs:
         return {"complete": False, "epochs_done": len(log)}
     result = {"complete": True, "run_id": spec.run_id, "epochs_done": len(log), "best_epoch": best["epoch"] if best else None,
@@ -272,6 +309,16 @@ def train(spec: RunSpec, run_dir: str | Path, world: World | None = None, progre
     if group.writer:
         atomic_write_json(run_dir / "result.json", result)
     return result
+
+
+def _checkpoint_due(every: CheckpointEvery, batches: int, since: float, group: distributed.Group) -> bool:
+    """Whether to write a checkpoint inside the epoch now (by batch count, or by rank 0's clock, shared with the group)."""
+    if every.batches > 0 and batches % every.batches == 0:
+        return True
+    if every.minutes <= 0:
+        return False
+    due = float(time.perf_counter() - since >= 60.0 * every.minutes)
+    return bool(due if group.size == 1 else distributed.sum_scalar(due if group.writer else 0.0, group))
 
 
 def _select_stats(val: list[Any], val_mine: list[Any], space: Any, world: World, policy: torch.nn.Module, predictor: Any,
@@ -319,12 +366,23 @@ def _check_spec(run_dir: Path, spec_doc: dict[str, Any], spec_hash: str, write: 
     if path.exists() or not write:
         old = read_json(path)
         if keys.run_key(old) != spec_hash:
-            new = keys.keyed(spec_doc)
-            changed = sorted(k for k in set(keys.keyed(old)) | set(new) if old.get(k) != new.get(k))
+            changed = _changed_fields(keys.keyed(old), keys.keyed(spec_doc))
             raise DataError(path, changed[0] if changed else "<spec>",
                             f"this run folder holds another run (differs in {changed}); remove it or use another folder")
         return
     result_files.write_spec(run_dir, spec_doc)
+
+
+def _changed_fields(old: Mapping[str, Any], new: Mapping[str, Any], prefix: str = "") -> list[str]:
+    """Dotted names of the fields two spec documents differ in (nested mappings, e.g. `inputs.scenes.n_train`)."""
+    out: list[str] = []
+    for k in sorted(set(old) | set(new)):
+        a, b = old.get(k), new.get(k)
+        if isinstance(a, Mapping) and isinstance(b, Mapping):
+            out += _changed_fields(a, b, f"{prefix}{k}.")
+        elif a != b:
+            out.append(f"{prefix}{k}")
+    return out
 
 
 def load_trained_policy(run_dir: str | Path, world: World, which: str = "best") -> tuple[RunSpec, torch.nn.Module]:
