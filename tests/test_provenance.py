@@ -131,7 +131,7 @@ def test_train_command_records_the_machine_before_training(tmp_path, monkeypatch
 
     seen = {}
 
-    def fake_train(spec, out, world, progress=True):
+    def fake_train(spec, out, world, progress=True, checkpoint=None):
         seen["entries"] = json.loads((out / pv.MACHINES_FILE).read_text())  # written before training starts
         return {"epochs_done": 0}
 
@@ -164,7 +164,7 @@ def test_train_with_other_epochs_goes_to_its_own_folder(tmp_path, monkeypatch) -
     outs = []
     monkeypatch.chdir(tmp_path)
     monkeypatch.setattr(cli, "World", lambda *a, **k: None)
-    monkeypatch.setattr(trainer, "train", lambda spec, out, world, progress=True: outs.append((out.name, spec.epochs)) or {"epochs_done": 0})
+    monkeypatch.setattr(trainer, "train", lambda spec, out, world, progress=True, checkpoint=None: outs.append((out.name, spec.epochs)) or {"epochs_done": 0})
     profile_epochs = trainer.run_spec("smoke", "r2r", "cma", "graph").epochs
     for epochs in (None, profile_epochs, profile_epochs + 3):
         cli.train_command(argparse.Namespace(profile="smoke", dataset="r2r", agent="cma", actions="graph", variant="", seed=0, epochs=epochs))
