@@ -4,12 +4,12 @@ A NavMesh build costs 1-3 s per house (ray casting + clearance field); every run
 same ones. `NavMeshCache(cache_dir).get(scene, agent, cell)` (or the one-shot `cached_navmesh(scene, agent, cell,
 cache_dir)`, which also computes the code version, ~0.1-0.3 s) returns the NavMesh rebuilt from its stored state
 arrays (`navmesh_state` / `navmesh_from_state`: floor, clearance, navigable, islands, island sizes, origin,
-shape, level bin: every attribute NavMesh.__init__ sets), equal in behaviour to a fresh build. These live here, not
-in navmesh.py, so that adding the cache does not change code_version("vlnrepro.environment.navmesh") and with it
-every cache keyed on the navmesh code.
+shape, level bin: every attribute NavMesh.__init__ sets), equal in behaviour to a fresh build: the navmesh on disk,
+a module of its own beside the navmesh it stores.
 
 Key (sha256, 20 hex digits, also in the file name): the scene's geometry digest (vertices, faces and face
-normals: all the build reads), the AgentConfig, the NavMeshConfig, and code_version("vlnrepro.environment.navmesh").
+normals: all the build reads), the AgentConfig, the NavMeshConfig, and code_version("vlnrepro.environment.navmesh")
+(a cheap cache keeps a source-digest key: a code change costs a few seconds per house).
 File: `<cache_dir>/<cache_stem(scene_id)>-<key>.npz` (the scene id only through its slug, never raw).
 An unreadable, truncated or mismatched entry is rebuilt and rewritten; hits and misses are logged with
 `io_utils.log_cache_use` (what = "navmesh").

@@ -141,7 +141,7 @@ def folder_export(folder: Path, name: str, indexes: Sequence[str] = ("evaluation
     for index in indexes:
         path = Path(folder) / index
         export = ((read_json(path) if path.exists() else {}).get(name) or {}).get("predictor_weights")
-        if export:
+        if export and export != "unrecorded":  # "unrecorded": a migrated evaluation whose export nobody kept
             return str(export)
     return ""
 
