@@ -4,7 +4,7 @@ import re
 from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parents[1] / "vlnrepro"
-LAYERS = [("config", "io_utils", "metrics", "stats", "code_version"), ("scenes",), ("environment",), ("graphs", "data"), ("encoders",),
+LAYERS = [("config", "io_utils", "metrics", "stats", "code_version", "artifacts", "cpu_kernels"), ("scenes",), ("environment",), ("graphs", "data"), ("encoders",),
           ("predictor",), ("agents",), ("training",), ("experiments",)]
 RANK = {name: i for i, names in enumerate(LAYERS) for name in names}
 IMPORT = re.compile(r"^\s*(?:from|import)\s+vlnrepro\.(\w+)", re.M)

@@ -1,7 +1,8 @@
 """Command line: `python -m vlnrepro reproduce ...` (notebooks), `train ...` (agents), `evaluate ...` (episode rollouts),
 `export-benchmark ...` (the benchmark as Habitat / VLN-CE files), `export-predictor` (only the agents' predictor
-of notebook 03), `build-lattices` (prebuild the houses' feature lattices in worker processes), `compare A B` (paired
-bootstrap of two per-episode result files)."""
+of notebook 03; `--pin`: also as a committed artifact), `build-lattices` (prebuild the houses' feature lattices in worker
+processes), `compare A B` (paired bootstrap of two per-episode result files), `pin-depth-encoder`, `compact-checkpoint`
+and `verify-artifacts` (the committed trained artifacts of results/<profile>/artifacts, vlnrepro.artifacts)."""
 
 from __future__ import annotations
 
@@ -103,6 +104,98 @@ def _add_export_predictor(sub: argparse._SubParsersAction) -> None:
                                                  "first seed, calibrated NMS) to results/<profile>/cache/predictor")
     ep.add_argument("--profile", default="full", choices=PROFILES)
     ep.add_argument("--seed", type=int, default=None, help="default: the profile's seed")
+    ep.add_argument("--pin", action="store_true", help="also write the pinned artifact results/<profile>/artifacts/predictor.safetensors "
+                                                        "(+ sidecar, manifest entry), which the agents then load on any machine")
+    ep.add_argument("--replace", action="store_true", help="with --pin: overwrite a pinned predictor that is already there")
+
+
+def _add_artifacts(sub: argparse._SubParsersAction) -> None:
+    """The `pin-depth-encoder`, `compact-checkpoint` and `verify-artifacts` sub-commands' arguments."""
+    pd = sub.add_parser("pin-depth-encoder", help="pretrain (or take the cached) depth encoder and pin it as "
+                                                  "results/<profile>/artifacts/depth_encoder.safetensors (+ sidecar, manifest entry)")
+    pd.add_argument("--profile", default="full", choices=PROFILES)
+    pd.add_argument("--seed", type=int, default=0, help="encoder seed (default 0: the agents' World and the notebooks use 0)")
+    pd.add_argument("--replace", action="store_true", help="overwrite a pinned depth encoder that is already there")
+    cc = sub.add_parser("compact-checkpoint", help="write runs' best.pt as committed compact checkpoints "
+                                                   "results/<profile>/artifacts/checkpoints/<run>.safetensors (fp16, no optimizer, no frozen parts)")
+    cc.add_argument("--profile", default="full", choices=PROFILES)
+    cc.add_argument("--run", nargs="+", default=[], metavar="RUN_ID", help="run folders of results/<profile>/runs/")
+    cc.add_argument("--all", action="store_true", help="every run folder of the profile with a best.pt")
+    cc.add_argument("--dtype", default="float16", choices=["float16", "bfloat16"])
+    cc.add_argument("--replace", action="store_true", help="overwrite compact checkpoints that are already there and differ")
+    va = sub.add_parser("verify-artifacts", help="check every file of results/<profile>/artifacts/manifest.json (exit 1 on a problem)")
+    va.add_argument("--profile", default="full", choices=PROFILES)
+
+
+def _pin_depth_encoder(args: argparse.Namespace) -> int:
+    """Pin the profile's depth encoder; print where."""
+    from vlnrepro.config import load_profile
+    from vlnrepro.encoders.profile import pin_depth_encoder
+    from vlnrepro.training.provenance import machine_info
+
+    profile = load_profile(args.profile)
+    cache = Path("results") / profile.name / "cache"
+    rc, path = _guarded("pin-depth-encoder", lambda: pin_depth_encoder(profile, cache, args.seed, machine_info(), args.replace))
+    if path is not None:
+        print(f"depth encoder: {path}")
+    return rc
+
+
+def _compact_checkpoint(args: argparse.Namespace) -> int:
+    """Write the chosen runs' compact checkpoints; print one line per run (size, or why it was skipped)."""
+    from vlnrepro.training.cli import runs_root
+
+    root = runs_root(args.profile)
+    runs = sorted(p.name for p in root.glob("*") if (p / "best.pt").exists()) if args.all else list(args.run)
+    if not runs:
+        print("vlnrepro compact-checkpoint: error: give --run RUN_ID ... or --all", file=sys.stderr)
+        return 2
+    worlds: dict = {}
+    rc = 0
+    for run in runs:
+        code, line = _guarded("compact-checkpoint", lambda: _compact_one(root / run, args, worlds))
+        rc = rc or code
+        if line:
+            print(f"{run}: {line}")
+    return rc
+
+
+def _compact_one(run_dir: Path, args: argparse.Namespace, worlds: dict) -> str:
+    """One run's compact checkpoint (kept when it is already the one of its best.pt); a line saying what happened."""
+    from vlnrepro.artifacts import read_sidecar
+    from vlnrepro.io_utils import read_json
+    from vlnrepro.training import keys
+    from vlnrepro.training.checkpoint import load_checkpoint
+    from vlnrepro.training.compact import DTYPES, compact_path, run_artifacts_dir, write_compact
+    from vlnrepro.training.provenance import machine_info
+    from vlnrepro.training.trainer import RunSpec, run_world
+
+    out = compact_path(run_artifacts_dir(run_dir), run_dir.name)
+    doc = read_json(run_dir / "spec.json")
+    if out.exists() and not args.replace:
+        side = read_sidecar(out)
+        current = keys.tensors_digest(load_checkpoint(run_dir / "best.pt", keys.run_key(doc))["model"])
+        if side.get("fp32_digest") == current and side.get("run_key") == keys.run_key(doc) and side.get("dtype") == args.dtype:
+            return f"{out} is up to date"
+    spec = RunSpec.from_doc(doc, run_dir / "spec.json")
+    if spec.dataset not in worlds:  # network sizes depend on the dataset's features and vocabulary only
+        worlds[spec.dataset] = run_world(spec)
+    world = worlds[spec.dataset]
+    side = write_compact(run_dir, out, DTYPES[args.dtype], world, machine=machine_info(), replace=args.replace)
+    return f"{out} ({side['bytes'] / 1e6:.1f} MB, {side['parameters']['stored']} stored / {side['parameters']['frozen']} frozen values)"
+
+
+def _verify_artifacts(args: argparse.Namespace) -> int:
+    """Print every problem of the profile's artifacts folder; exit 1 if there is one."""
+    from vlnrepro.artifacts import read_manifest, verify_manifest
+
+    folder = Path("results") / args.profile / "artifacts"
+    problems = verify_manifest(folder)
+    for line in problems:
+        print(f"vlnrepro verify-artifacts: {line}", file=sys.stderr)
+    if not problems:
+        print(f"{folder}: {len(read_manifest(folder))} artifacts, all as the manifest lists them")
+    return 1 if problems else 0
 
 
 def _add_runs(sub: argparse._SubParsersAction) -> None:
@@ -162,9 +255,28 @@ def _export_predictor(args: argparse.Namespace) -> int:
     from vlnrepro.experiments.table3 import agent_predictor
 
     profile = load_profile(args.profile)
+    if args.pin:
+        from vlnrepro.artifacts import refuse_overwrite
+        from vlnrepro.predictor.api import pinned_predictor_path
+
+        rc, _ = _guarded("export-predictor", lambda: refuse_overwrite(pinned_predictor_path(Path("results") / profile.name / "cache"), args.replace))
+        if rc:
+            return rc
     path = agent_predictor(profile, Path("results") / profile.name, profile.seed if args.seed is None else args.seed)
     print(f"predictor: {path}")
-    return 0
+    return _pin_predictor(profile, Path(path), args.replace) if args.pin else 0
+
+
+def _pin_predictor(profile, export: Path, replace: bool) -> int:
+    """Pin the export in `export` as the profile's predictor artifact; print where."""
+    from vlnrepro.predictor.api import pin_predictor, pinned_predictor_path, predictor_spec
+    from vlnrepro.training.provenance import machine_info
+
+    out = pinned_predictor_path(Path("results") / profile.name / "cache")
+    rc, pinned = _guarded("export-predictor", lambda: pin_predictor(export, out, predictor_spec(profile), machine_info(), replace))
+    if pinned is not None:
+        print(f"pinned predictor: {pinned}")
+    return rc
 
 
 def _compare(args: argparse.Namespace) -> int:
@@ -323,6 +435,7 @@ def main(argv: list[str] | None = None) -> int:
     _add_export_predictor(sub)
     _add_runs(sub)
     _add_migrate_runs(sub)
+    _add_artifacts(sub)
     from vlnrepro.training.cli import add_build_lattices, add_inference, add_train
 
     add_train(sub)
@@ -332,7 +445,8 @@ def main(argv: list[str] | None = None) -> int:
     return {"reproduce": _reproduce, "evaluate": _evaluate, "train": _train, "inference": _inference,
             "export-benchmark": _export_benchmark, "compare": _compare,
             "export-predictor": _export_predictor, "runs": _runs, "build-lattices": _build_lattices,
-            "migrate-runs": _migrate_runs}[args.command](args)
+            "migrate-runs": _migrate_runs, "pin-depth-encoder": _pin_depth_encoder, "compact-checkpoint": _compact_checkpoint,
+            "verify-artifacts": _verify_artifacts}[args.command](args)
 
 
 if __name__ == "__main__":

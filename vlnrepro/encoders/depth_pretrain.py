@@ -286,6 +286,27 @@ def record_path(out_path: str | Path) -> Path:
     return Path(out_path).with_suffix(".json")
 
 
+def pretrain_spec(profile: Any, scene_ids: Sequence[str], seed: int, agent: Any = None,
+                  encoder_config: DepthEncoderConfig | None = None, pretrain_config: DepthPretrainConfig | None = None) -> dict[str, Any]:
+    """What a pretrained encoder depends on (its cache key's document), as pretrain_depth_encoder builds it, without training."""
+    env = profile.env
+    if agent is None:
+        from vlnrepro.environment import R2R_AGENT as agent  # noqa: N811
+    config = encoder_config or DepthEncoderConfig(input_size=min(64, env.depth_res), max_depth=env.max_depth, hfov_deg=env.hfov_deg)
+    cfg = pretrain_config or DepthPretrainConfig.from_profile(profile)
+    return {
+        "scene_ids": list(scene_ids),
+        "seed": seed,
+        "rgb_res": env.rgb_res,
+        "depth_res": env.depth_res,
+        "agent": repr(agent),
+        "scenes_config": asdict(profile.scenes),
+        "encoder_config": config_to_dict(config),
+        "pretrain_config": asdict(cfg),
+        "behaviour": BEHAVIOUR,
+    }
+
+
 def pretrain_depth_encoder(
     profile: Any,
     scene_ids: Sequence[str],
@@ -314,17 +335,7 @@ def pretrain_depth_encoder(
         from vlnrepro.environment import R2R_AGENT as agent  # noqa: N811
     config = encoder_config or DepthEncoderConfig(input_size=min(64, env.depth_res), max_depth=env.max_depth, hfov_deg=env.hfov_deg)
     cfg = pretrain_config or DepthPretrainConfig.from_profile(profile)
-    spec = {
-        "scene_ids": list(scene_ids),
-        "seed": seed,
-        "rgb_res": env.rgb_res,
-        "depth_res": env.depth_res,
-        "agent": repr(agent),
-        "scenes_config": asdict(profile.scenes),
-        "encoder_config": config_to_dict(config),
-        "pretrain_config": asdict(cfg),
-        "behaviour": BEHAVIOUR,
-    }
+    spec = pretrain_spec(profile, scene_ids, seed, agent, config, cfg)
     spec_hash = _digest(spec)
     rec_file = record_path(out_path)
     if out_path.exists() and rec_file.exists():

@@ -213,7 +213,7 @@ class AgentRunner:
             from vlnrepro.training.checkpoint import load_checkpoint
 
             out["checkpoint"] = keys.tensors_digest(load_checkpoint(best)["model"])
-        if self._needs_predictor(row) and self._factory is None and exported_predictor_exists(self.cache_dir):
+        if self._needs_predictor(row) and self._factory is None and exported_predictor_exists(self.cache_dir, self.profile):
             out["predictor_weights"] = predictor_weights_digest(self.world(row.dataset).predictor())
         return out
 
@@ -396,12 +396,11 @@ def pick_rows(rows: Sequence[Row], ids: Sequence[str] | None, table: str) -> tup
     return tuple(r for r in rows if r.row in wanted)
 
 
-def exported_predictor_exists(cache_dir: str | Path) -> bool:
-    """Whether a profile cache holds an exported waypoint predictor (vlnrepro.predictor.api)."""
-    from vlnrepro.predictor.api import EXPORT_INFO, EXPORT_MODEL
+def exported_predictor_exists(cache_dir: str | Path, profile: Profile) -> bool:
+    """Whether this machine has the profile's waypoint predictor: pinned for its spec, or exported to the cache."""
+    from vlnrepro.predictor.api import agent_predictor_exists, predictor_spec
 
-    folder = Path(cache_dir) / "predictor"
-    return (folder / EXPORT_INFO).exists() and (folder / EXPORT_MODEL).exists()
+    return agent_predictor_exists(cache_dir, predictor_spec(profile))
 
 
 def extra_stats_path(run_dir: str | Path, name: str) -> Path:

@@ -187,3 +187,100 @@ def exported_predictor_id(folder: str | os.PathLike) -> str:
 
     info = read_json(Path(folder) / EXPORT_INFO)
     return f"{info.get('model_sha256')}|{sorted(info.get('nms', {}).items())}"
+
+
+# ------------------------------------------------------------------------- the pinned predictor (vlnrepro.artifacts)
+PINNED_PREDICTOR = "predictor.safetensors"
+PIN_CODE = ("vlnrepro.predictor.api", "vlnrepro.predictor.train", "vlnrepro.predictor.data")
+
+
+def pinned_predictor_path(cache_dir: str | os.PathLike) -> Path:
+    """The profile's pinned predictor: `<cache_dir>/../artifacts/predictor.safetensors`."""
+    from vlnrepro.artifacts import artifacts_dir
+
+    return artifacts_dir(cache_dir) / PINNED_PREDICTOR
+
+
+def predictor_spec(profile: Any) -> dict[str, Any]:
+    """What the agents' predictor depends on: the profile's values (predictor settings but `workers`) and the behaviour
+    versions of the code that builds its houses, graphs, features, depth encoder, data, training and export."""
+    from dataclasses import asdict
+
+    from vlnrepro.data.benchmark_episodes import VERSION as EPISODES_VERSION
+    from vlnrepro.encoders.depth_pretrain import BEHAVIOUR as DEPTH_BEHAVIOUR
+    from vlnrepro.encoders.features import FEATURES_BEHAVIOUR
+    from vlnrepro.graphs.benchmark import GRAPHS_BEHAVIOUR
+    from vlnrepro.predictor.data import DATA_BEHAVIOUR
+    from vlnrepro.predictor.train import TRAIN_BEHAVIOUR
+    from vlnrepro.scenes.house import GENERATOR_VERSION
+
+    versions = {"houses": GENERATOR_VERSION, "graphs": GRAPHS_BEHAVIOUR, "episodes": EPISODES_VERSION, "features": FEATURES_BEHAVIOUR,
+                "depth_encoder": DEPTH_BEHAVIOUR, "data": DATA_BEHAVIOUR, "train": TRAIN_BEHAVIOUR, "export": EXPORT_BEHAVIOUR}
+    return {"scenes": asdict(profile.scenes), "env": asdict(profile.env), "episodes": asdict(profile.episodes),
+            "encoders": asdict(profile.encoders), "predictor": {k: v for k, v in asdict(profile.predictor).items() if k != "workers"},
+            "versions": versions}
+
+
+def pin_predictor(export_folder: str | os.PathLike, out_path: str | os.PathLike, spec: Mapping[str, Any],
+                  machine: Mapping[str, Any] | None = None, replace: bool = False) -> Path:
+    """Write the export in `export_folder` as a pinned artifact (fp32 tensors; kind, model config, calibrated NMS, spec
+    and provenance in the sidecar) and its manifest entry; never overwrites a pinned file unless `replace`."""
+    from vlnrepro.artifacts import refuse_overwrite, save_artifact, update_manifest
+    from vlnrepro.code_version import code_version
+    from vlnrepro.encoders.rgb import state_dict_digest
+    from vlnrepro.io_utils import read_json
+
+    export_folder, out = Path(export_folder), Path(out_path)
+    refuse_overwrite(out, replace)
+    load_exported_predictor(export_folder)  # the export is complete and its NMS settings valid
+    model, kind, model_cfg = load_model(export_folder / EXPORT_MODEL)
+    info = read_json(export_folder / EXPORT_INFO)
+    meta = {"kind": "predictor", "model_kind": kind, "model_cfg": model_cfg.to_dict(), "nms": info["nms"], "spec": dict(spec),
+            "weights_digest": state_dict_digest(model)[:16], "provenance": {k: v for k, v in info.items() if k not in ("kind", "nms")},
+            "code": code_version(*PIN_CODE), "machine": dict(machine or {})}
+    save_artifact(out, model.state_dict(), meta, replace=replace)
+    update_manifest(out.parent, out, "predictor")
+    return out
+
+
+def load_pinned_predictor(path: str | os.PathLike) -> tuple[WaypointPredictor, dict[str, Any]]:
+    """(WaypointPredictor with the calibrated NMS, sidecar) of a pinned predictor, its manifest entry and digests checked."""
+    from vlnrepro.artifacts import load_listed, sidecar_path
+
+    path = Path(path)
+    tensors, meta = load_listed(path.parent, path)
+    side = sidecar_path(path)
+    for field in ("model_kind", "model_cfg", "nms"):
+        if field not in meta:
+            raise DataError(side, field, "missing")
+    try:
+        model = build_model(meta["model_kind"], PredictorModelConfig.from_dict(meta["model_cfg"]))
+        nms_cfg = NMSConfig(**meta["nms"])
+    except (TypeError, ValueError, KeyError) as exc:
+        raise DataError(side, "model_cfg / nms", str(exc)) from exc
+    try:
+        model.load_state_dict(tensors, strict=True)
+    except RuntimeError as exc:
+        raise DataError(path, "<tensors>", f"do not fit the sidecar's model: {exc}") from exc
+    return WaypointPredictor(model.eval(), nms_cfg), meta
+
+
+def pinned_predictor_usable(cache_dir: str | os.PathLike, spec: Mapping[str, Any] | None = None) -> bool:
+    """Whether the profile's pinned predictor exists and was made for `spec` (any spec when None)."""
+    from vlnrepro.artifacts import read_sidecar, same_spec
+
+    path = pinned_predictor_path(cache_dir)
+    return path.exists() and (spec is None or same_spec(read_sidecar(path).get("spec"), spec))
+
+
+def agent_predictor_exists(cache_dir: str | os.PathLike, spec: Mapping[str, Any] | None = None) -> bool:
+    """Whether load_agent_predictor finds a predictor: the pinned one (for `spec`) or the cache's export."""
+    folder = Path(cache_dir) / "predictor"
+    return pinned_predictor_usable(cache_dir, spec) or ((folder / EXPORT_INFO).exists() and (folder / EXPORT_MODEL).exists())
+
+
+def load_agent_predictor(cache_dir: str | os.PathLike, spec: Mapping[str, Any] | None = None) -> WaypointPredictor:
+    """The agents' predictor: the pinned artifact when present (and made for `spec`), else `<cache_dir>/predictor/`."""
+    if pinned_predictor_usable(cache_dir, spec):
+        return load_pinned_predictor(pinned_predictor_path(cache_dir))[0]
+    return load_exported_predictor(Path(cache_dir) / "predictor")

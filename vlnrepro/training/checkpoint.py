@@ -2,7 +2,9 @@
 
 A checkpoint holds the model and optimizer states, the torch RNG state, the run's numpy generator state (as
 plain ints), the epoch count, the training log and the hash of the run spec it belongs to; resuming from it
-continues the same run bit for bit.
+continues the same run bit for bit. These files are not committed (`*.pt` is git-ignored); a run's committed form
+is its compact checkpoint (vlnrepro.training.compact: fp16 trainable tensors of best.pt, listed in the profile's
+artifacts manifest), which trainer.load_trained_policy loads when best.pt is absent.
 """
 
 from __future__ import annotations

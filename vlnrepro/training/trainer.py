@@ -386,13 +386,18 @@ def _changed_fields(old: Mapping[str, Any], new: Mapping[str, Any], prefix: str 
 
 
 def load_trained_policy(run_dir: str | Path, world: World, which: str = "best") -> tuple[RunSpec, torch.nn.Module]:
-    """(spec, network in eval mode) of a trained run folder (`best.pt` or `last.pt`, weights_only)."""
+    """(spec, network in eval mode) of a trained run folder (`best.pt` or `last.pt`, weights_only); without `best.pt`,
+    the compact checkpoint the profile's artifacts manifest lists for the run (vlnrepro.training.compact)."""
     run_dir = Path(run_dir)
     spec_path = run_dir / "spec.json"
     if not spec_path.exists():
         raise FileNotFoundError(f"{run_dir}: not a run folder (no spec.json); train it with python -m vlnrepro train")
     doc = read_json(spec_path)
     spec = RunSpec.from_doc(doc, spec_path)
+    if which == "best" and not (run_dir / "best.pt").exists():
+        committed = _committed_policy(run_dir, doc, spec, world)
+        if committed is not None:
+            return spec, committed.eval()
     ckpt = load_checkpoint(run_dir / f"{which}.pt", keys.run_key(doc))
     policy = build_run_policy(spec, world)
     try:
@@ -400,6 +405,18 @@ def load_trained_policy(run_dir: str | Path, world: World, which: str = "best") 
     except RuntimeError as exc:
         raise DataError(run_dir / f"{which}.pt", "model", f"does not fit the run's network: {exc}") from exc
     return spec, policy.eval()
+
+
+def _committed_policy(run_dir: Path, doc: Mapping[str, Any], spec: RunSpec, world: World) -> torch.nn.Module | None:
+    """The run's network from its committed compact checkpoint (manifest entry and digests checked), None without one."""
+    from vlnrepro.training.compact import committed_compact, load_compact
+
+    found = committed_compact(run_dir)
+    if found is None:
+        return None
+    policy = build_run_policy(spec, world)
+    load_compact(found[1], policy, keys.run_key(doc), listed_in=found[0])
+    return policy
 
 
 def evaluate_tasks(tasks: list[Any], space: Any, world: World, policy: torch.nn.Module | None, predictor: Any, batch_size: int,

@@ -241,11 +241,12 @@ class World:
         return dict(self.encoder().dims)
 
     def predictor(self) -> Any:
-        """The profile's trained waypoint predictor exported by notebook 03 (frozen, eval mode; outputs memoized)."""
+        """The profile's trained waypoint predictor (frozen, eval mode; outputs memoized): the pinned artifact
+        `<cache>/../artifacts/predictor.safetensors` when made for this profile, else the export of notebook 03."""
         if self._predictor is None:
-            from vlnrepro.predictor.api import load_exported_predictor
+            from vlnrepro.predictor.api import load_agent_predictor, predictor_spec
 
-            self._predictor = MemoizedPredictor(load_exported_predictor(self.cache_dir / "predictor"))
+            self._predictor = MemoizedPredictor(load_agent_predictor(self.cache_dir, predictor_spec(self.profile)))
         return self._predictor
 
 
