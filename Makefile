@@ -7,6 +7,9 @@ PROFILE ?= full
 ONLY ?=
 PYTEST_ARGS ?=
 JUPYTER_ARGS ?=
+# CPU kernel path (vlnrepro/cpu_kernels.py): native = each CPU's fastest kernels; avx2 = the common AVX2 path (issue 50).
+CPU_KERNELS ?= native
+KERNELS = $(PY) -m vlnrepro.cpu_kernels $(CPU_KERNELS)
 
 .PHONY: reproduce smoke test venv lock bench clean-venv notebook lab
 
@@ -23,13 +26,13 @@ $(STAMP): environment.lock pyproject.toml
 	touch $(STAMP)
 
 reproduce: venv
-	$(PY) -m vlnrepro reproduce --profile $(PROFILE) $(if $(ONLY),--only $(ONLY),)
+	$(KERNELS) $(PY) -m vlnrepro reproduce --profile $(PROFILE) $(if $(ONLY),--only $(ONLY),)
 
 smoke: venv
-	$(PY) -m vlnrepro reproduce --profile smoke $(if $(ONLY),--only $(ONLY),)
+	$(KERNELS) $(PY) -m vlnrepro reproduce --profile smoke $(if $(ONLY),--only $(ONLY),)
 
 test: venv
-	$(PY) -m pytest -q $(PYTEST_ARGS)
+	$(KERNELS) $(PY) -m pytest -q $(PYTEST_ARGS)
 
 # Jupyter from the venv, rooted at the repo, new notebooks on the `vlnrepro` kernel (e.g. JUPYTER_ARGS=--no-browser).
 notebook lab: venv
