@@ -6,7 +6,7 @@ from typing import Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
-from vlnrepro.experiments.results import Claim
+from vlnrepro.experiments.results import Claim, interval_text, short_numbers, signed
 from vlnrepro.stats import HELD, NOT_HELD, Interval, combine_verdicts
 from vlnrepro.stats import verdict as stats_verdict
 
@@ -80,5 +80,6 @@ def evaluate(checks: Mapping[str, Callable[[], Claim]]) -> list[Claim]:
 
 
 def summary(claims: Iterable[Claim]) -> str:
-    """One line per claim for printing."""
-    return "\n".join(f"[{c.verdict():>12}] {c.name} (margin {c.margin:+.3f}{_ci_text(c)}) {c.detail}" for c in claims)
+    """One line per claim for printing: verdict, name, margin and 95% interval (3 significant digits), detail."""
+    return "\n".join(f"[{c.verdict():>12}] {c.name} (margin {signed(c.margin) or 'NaN'}"
+                     f"{' ' + interval_text(*c.ci95) if c.ci95 is not None else ''}) {short_numbers(c.detail)}" for c in claims)

@@ -116,9 +116,50 @@ def recorded_params(executed: Path) -> dict[str, Any]:
     return {k: v for k, v in out.items() if k not in SET_BY_REPRODUCE}
 
 
+# run by every kernel that `reproduce` starts, before the notebook's first cell (progress_to_terminal)
+KERNEL_STARTUP = "from vlnrepro.experiments.regenerate import progress_to_terminal; progress_to_terminal()"
+
+
 def kernel_config() -> Config:
-    """Kernel-manager config for papermill: IPC transport (no TCP ports, no 'running over TCP without encryption')."""
-    return Config({"KernelManager": {"transport": "ipc"}})
+    """Kernel config for papermill: IPC transport (no TCP ports, no 'running over TCP without encryption'), and the
+    kernel's progress bars sent to the terminal of `reproduce` (KERNEL_STARTUP)."""
+    return Config({"KernelManager": {"transport": "ipc"},
+                   "NotebookClient": {"extra_arguments": [f"--IPKernelApp.exec_lines={KERNEL_STARTUP}"]}})
+
+
+def progress_to_terminal() -> None:
+    """Make the tqdm bars of this kernel (`tqdm`, `tqdm.auto`: text bars, or widgets under Jupyter) write text bars to the
+    kernel's own stderr, the terminal of the process that started it, instead of the notebook: an executed copy then
+    holds no progress output nor widget state, the same for a cold and a warm regeneration, while warnings and other
+    stderr output stay in it. Worker processes it spawns (fresh interpreters, whose stderr is the notebook's) start with
+    TQDM_DISABLE=1: their bars are dropped, the kernel's bar over their jobs stays on the terminal. Run before the
+    library is imported (KERNEL_STARTUP)."""
+    import os
+    import sys
+
+    import tqdm as tqdm_module
+    import tqdm.auto
+    import tqdm.autonotebook
+    import tqdm.std
+
+    copy = getattr(sys.stderr, "_original_stdstream_copy", None)  # ipykernel forwards fd 2 to the notebook; this is the terminal
+    terminal = os.fdopen(os.dup(copy), "w", buffering=1) if copy is not None else sys.__stderr__
+
+    class TerminalTqdm(tqdm.std.tqdm):  # type: ignore[misc]
+        """A text tqdm bar on the terminal unless given a file."""
+
+        def __init__(self, *args: Any, **kwargs: Any) -> None:
+            kwargs["file"] = kwargs.get("file") or terminal
+            kwargs.setdefault("disable", False)  # TQDM_DISABLE below is for the workers
+            super().__init__(*args, **kwargs)
+
+    def trange(*args: Any, **kwargs: Any) -> TerminalTqdm:
+        """tqdm.trange on the terminal."""
+        return TerminalTqdm(range(*args), **kwargs)
+
+    for module in (tqdm_module, tqdm.auto, tqdm.autonotebook):
+        module.tqdm, module.trange = TerminalTqdm, trange
+    os.environ["TQDM_DISABLE"] = "1"  # read by tqdm when a spawned worker imports it (this process has: no effect here)
 
 
 def run_notebook(notebook: Path, out_dir: Path, profile: str, data_root: str, seed: int, timeout_s: int,
@@ -138,6 +179,8 @@ def run_notebook(notebook: Path, out_dir: Path, profile: str, data_root: str, se
         progress_bar=False,
         log_output=False,
         config=kernel_config(),
+        # a cell's stdout (and its stderr) as one output however the kernel chunked it: cold and warm runs write the same
+        coalesce_streams=True,
     )
 
 

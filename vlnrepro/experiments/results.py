@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import fcntl
 import json
+import math
 import re
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable, Iterator
+from typing import Any, Callable, Iterable, Iterator, Mapping
 
 import numpy as np
 import pandas as pd
@@ -19,6 +20,12 @@ FIGURES_FILE = "figures.json"
 CLAIMS_FILE = "claims.json"
 NOT_RUN_FILE = "claims_not_run.json"  # per notebook: its claims still missing rows, as the notebook printed them
 NOT_RUN_NOTE = re.compile(r"^(\S+) \((needs rows .*)\)$")  # '<id> (needs rows ...[; judged without them: ...])'
+HELD, NOT_HELD, INCONCLUSIVE, NOT_RUN = "held", "not held", "inconclusive", "not run"  # the verdict spellings
+# a sub-claim as claims.part_text writes it into its claim's detail: 'name: verdict (margin[ [lo, hi]])'
+PART = re.compile(r"^(?P<name>.+): (?P<verdict>held|not held|NOT held|inconclusive) \((?P<margin>[^ \[\]()]+)"
+                  r"(?: \[(?P<lo>[^ ,\[\]]+), (?P<hi>[^ ,\[\]]+)\])?\)$")
+# a number in running text (not part of a word, a hex digest, a row id '#10' or a version 'v1.2')
+NUMBER = re.compile(r"(?<![\w.#])[+-]?\d+(?:\.\d+)?(?!\w|\.\d)")
 
 
 @dataclass(frozen=True)
@@ -26,7 +33,7 @@ class Claim:
     """One of the paper's claims checked on our results: held or not, with a signed margin.
 
     Claims decided by a paired bootstrap also carry `outcome` ('held' / 'not held' / 'inconclusive', see
-    vlnrepro.stats.verdict), the 95% interval `ci95` of the margin, and an `id` (EXPERIMENTS.md §6 ids).
+    vlnrepro.stats.verdict), the 95% interval `ci95` of the margin, and an `id` (docs/experiments.md §6 ids).
     `held` is True only for the outcome 'held'.
     """
 
@@ -39,10 +46,10 @@ class Claim:
     id: str = ""
 
     def verdict(self) -> str:
-        """The bootstrap outcome when there is one, else 'held' or 'NOT held'."""
+        """The bootstrap outcome when there is one, else 'held' or 'not held'."""
         if self.outcome:
             return self.outcome
-        return "held" if self.held else "NOT held"
+        return HELD if self.held else NOT_HELD
 
     @classmethod
     def from_record(cls, rec: dict[str, Any]) -> "Claim":
@@ -55,9 +62,128 @@ class Claim:
                    str(rec.get("detail", "")), outcome, tuple(ci) if ci is not None else None, str(rec.get("id", "")))
 
     def record(self) -> dict[str, Any]:
-        """The claims.json entry: name, held, margin, detail, verdict, ci95, id."""
-        return {"name": self.name, "held": bool(self.held), "margin": self.margin, "detail": self.detail,
-                "verdict": self.verdict(), "ci95": list(self.ci95) if self.ci95 is not None else None, "id": self.id}
+        """The claims.json entry: name, held, margin, detail, verdict, ci95, id, and why (claim_why of the others)."""
+        rec = {"name": self.name, "held": bool(self.held), "margin": self.margin, "detail": self.detail,
+               "verdict": self.verdict(), "ci95": list(self.ci95) if self.ci95 is not None else None, "id": self.id}
+        return rec | {"why": claim_why(rec)}
+
+
+def short(x: Any, digits: int = 3) -> str:
+    """A number with `digits` significant digits, no exponent ('' for None / NaN; a whole number below 10,000 exactly;
+    from 10,000 on in thousands, 12345 -> '12.3k')."""
+    if x is None or isinstance(x, str):
+        return "" if x is None else x
+    x = float(x)
+    if not math.isfinite(x):
+        return "" if math.isnan(x) else ("inf" if x > 0 else "-inf")
+    if x == 0:
+        return "0"
+    if abs(x) >= 10_000:
+        return short(x / 1000, digits) + "k"
+    if abs(x) >= 10 ** digits and x == int(x):  # a count below 10,000 exactly: 2799, not 2800
+        return str(int(x))
+    r = float(f"{x:.{digits - 1}e}")  # rounded first: 99.96 -> 100, not 100.0
+    return f"{r:.{max(0, digits - 1 - int(math.floor(math.log10(abs(r)))))}f}"
+
+
+def signed(x: Any, digits: int = 3) -> str:
+    """short(x) with its sign ('+1.23', '-0.5', '0')."""
+    text = short(x, digits)
+    return text if not text or text.startswith("-") or text == "0" else f"+{text}"
+
+
+def significant_digits(token: str) -> int:
+    """How many significant digits a written number shows ('0.0450' 3, '1800' 2, '+23.000' 5)."""
+    digits = token.lstrip("+-").replace(".", "").lstrip("0")
+    return len(digits if "." in token else digits.rstrip("0")) or 1
+
+
+def short_numbers(text: str, most: int = 4, digits: int = 3) -> str:
+    """text with every number of more than `most` significant digits written with `digits` (short / signed)."""
+    def fix(m: re.Match[str]) -> str:
+        token = m.group(0)
+        if significant_digits(token) <= most:
+            return token
+        big = "." not in token and abs(float(token)) >= 10_000  # a count: in thousands with `most` digits, 10819 -> 10.82k
+        return (signed if token.startswith("+") else short)(float(token), most if big else digits)
+
+    return NUMBER.sub(fix, text)
+
+
+def spelled(verdict: str) -> str:
+    """A verdict in the one spelling ('NOT held', written before it, -> 'not held')."""
+    return NOT_HELD if verdict.lower() == NOT_HELD else verdict
+
+
+def verdict_of(rec: Mapping[str, Any]) -> str:
+    """A claims.json entry's verdict (spelled; entries without one: held or not held from `held`)."""
+    return spelled(str(rec.get("verdict") or (HELD if rec.get("held") else NOT_HELD)))
+
+
+def restate(value: Any) -> str:
+    """signed(value); a number given as text (parsed from a detail) never gets more decimals than it was written with."""
+    text = signed(_number(value))
+    if isinstance(value, str) and "." in text:
+        written = len(value.split(".")[1]) if "." in value else 0
+        if len(text.split(".")[1]) > written:
+            text = f"{float(text):+.{written}f}"
+    return text
+
+
+def interval_text(lo: Any, hi: Any) -> str:
+    """'[lo, hi]' with 3 significant digits, signed ('' without an interval)."""
+    if lo is None or hi is None:
+        return ""
+    return f"[{restate(lo)}, {restate(hi)}]"
+
+
+def _number(value: Any) -> float:
+    """A claims.json number (NaN for None and the strings 'nan' / 'inf' that _clean writes)."""
+    try:
+        return float(value) if value is not None else float("nan")
+    except (TypeError, ValueError):
+        return float("nan")
+
+
+def against_zero(verdict: str, margin: Any, lo: Any = None, hi: Any = None) -> str:
+    """How a margin (and its 95% interval) stands against zero, every claim's threshold: 'margin -10.8, 95% interval
+    [-15.0, -6.64] below 0' (numbers given as text, parsed from a detail, restated: restate)."""
+    m = _number(margin)
+    text = f"margin {restate(margin) if math.isfinite(m) else 'NaN'}"
+    if lo is not None and hi is not None:
+        return f"{text}, 95% interval {interval_text(lo, hi)} " + {NOT_HELD: "below 0", INCONCLUSIVE: "contains 0"}.get(verdict, "above 0")
+    return f"{text} " + ("above 0" if verdict == HELD else "not above 0")
+
+
+def claim_why(rec: Mapping[str, Any]) -> str:
+    """One line on why a claims.json entry is not held or inconclusive ('' when held), from its own fields: the
+    sub-claims of its detail (claims.part_text) that are not held, not held first, each with its margin and interval
+    against zero, then the detail's other notes (runs timed elsewhere, mixed predictor exports, a seed check); a claim
+    without sub-claims: its margin and interval against zero and its detail. Numbers with at most 4 significant digits."""
+    verdict = verdict_of(rec)
+    if verdict == HELD:
+        return ""
+    detail = str(rec.get("detail", "") or "")
+    if detail.startswith("could not be evaluated"):
+        return short_numbers(detail)
+    segments = [s for s in detail.split("; ") if s]
+    parts = [m for s in segments if (m := PART.match(s))]
+    failing = sorted((m for m in parts if spelled(m["verdict"]) != HELD), key=lambda m: spelled(m["verdict"]) != NOT_HELD)
+    if failing:
+        notes = [s for s in segments if not PART.match(s)]
+        text = "; ".join([f"{m['name']}: {spelled(m['verdict'])} ({against_zero(spelled(m['verdict']), m['margin'], m['lo'], m['hi'])})"
+                          for m in failing] + notes)
+    else:
+        ci = rec.get("ci95")
+        lo, hi = (ci[0], ci[1]) if isinstance(ci, (list, tuple)) else (None, None)
+        text = against_zero(verdict, rec.get("margin"), lo, hi) + (f": {detail}" if detail else "")
+    return short_numbers(text)
+
+
+def with_why(claims_json: Mapping[str, list[dict[str, Any]]]) -> dict[str, list[dict[str, Any]]]:
+    """claims.json content with every entry's `why` (claim_why; kept when there) and its verdict in the one spelling."""
+    return {nb: [{**c, "verdict": verdict_of(c), "why": c["why"] if "why" in c else claim_why(c)} for c in claims]
+            for nb, claims in claims_json.items()}
 
 
 @contextmanager
@@ -126,18 +252,38 @@ def claims_frame(claims: Iterable[Claim]) -> pd.DataFrame:
 
 
 def verdict_table(claims_json: dict[str, list[dict[str, Any]]]) -> pd.DataFrame:
-    """All notebooks' claims (the content of claims.json) as one table: notebook, claim, held, margin, detail."""
+    """All notebooks' claims (the content of claims.json) as one table: notebook, id, claim, held, verdict, margin,
+    ci95, detail, why (claim_why where an entry has none)."""
     rows = [
-        {"notebook": nb, "id": c.get("id", ""), "claim": c["name"], "held": bool(c["held"]),
-         "verdict": c.get("verdict", "held" if c["held"] else "NOT held"), "margin": c["margin"],
-         "ci95": c.get("ci95"), "detail": c.get("detail", "")}
-        for nb, claims in sorted(claims_json.items())
+        {"notebook": nb, "id": c.get("id", ""), "claim": c["name"], "held": bool(c["held"]), "verdict": c["verdict"],
+         "margin": c["margin"], "ci95": c.get("ci95"), "detail": c.get("detail", ""), "why": c["why"]}
+        for nb, claims in sorted(with_why(claims_json).items())
         for c in claims
     ]
-    return pd.DataFrame(rows, columns=["notebook", "id", "claim", "held", "verdict", "margin", "ci95", "detail"])
+    return pd.DataFrame(rows, columns=["notebook", "id", "claim", "held", "verdict", "margin", "ci95", "detail", "why"])
 
 
-# The paper's claims the agent notebooks judge (EXPERIMENTS.md §6): id -> (notebook, claim). A claims.json entry
+def summary_table(table: pd.DataFrame, not_run: pd.DataFrame | None = None) -> pd.DataFrame:
+    """The printable claim table (99_claims_summary): verdict_table's claims, then the claims_not_run ones as 'not run'
+    (a claim whose row is not trained is listed, not left out); no `held` column (the verdict says it), the interval as
+    '[lo, hi]' with 3 significant digits, numbers in why / detail with at most 4."""
+    judged = pd.DataFrame({
+        "notebook": table["notebook"], "id": table["id"], "claim": table["claim"], "verdict": table["verdict"],
+        "margin": pd.to_numeric(table["margin"], errors="coerce"),
+        "ci95": [interval_text(*ci) if isinstance(ci, (list, tuple)) else "" for ci in table["ci95"]],
+        "why": table["why"].map(short_numbers), "detail": table["detail"].map(short_numbers)})
+    parts = [judged]
+    if not_run is not None and len(not_run):
+        parts.append(pd.DataFrame({
+            "notebook": not_run["notebook"], "id": not_run["id"], "claim": not_run["claim"], "verdict": NOT_RUN,
+            "margin": float("nan"), "ci95": "",
+            "why": (not_run["why"] if "why" in not_run else pd.Series("", index=not_run.index)).map(short_numbers),
+            "detail": ""}))
+    out = pd.concat(parts, ignore_index=True) if len(parts) > 1 else judged
+    return out.sort_values("notebook", kind="stable").reset_index(drop=True)
+
+
+# The paper's claims the agent notebooks judge (docs/experiments.md §6): id -> (notebook, claim). A claims.json entry
 # answers an id when its own id is the id or starts with "<id>." (S.random.4 answers S.random).
 PAPER_CLAIMS: dict[str, tuple[str, str]] = {
     "T1.select": ("01_table1_high_level_actions", "view selection helps: SR and SPL of #1 > #3 and of #2 > #4"),
@@ -216,8 +362,8 @@ def table_links(output_dir: str | Path) -> pd.DataFrame:
     return pd.DataFrame([{"table": p.stem, "file": p.name} for p in paths if not p.stem.startswith("99_")], columns=["table", "file"])
 
 
-def to_markdown(df: pd.DataFrame, floatfmt: str = ".2f") -> str:
-    """Markdown table of a DataFrame (no extra dependency)."""
+def to_markdown(df: pd.DataFrame, floatfmt: str | Callable[[float], str] = ".2f") -> str:
+    """Markdown table of a DataFrame (no extra dependency); floatfmt: a format spec or a function (e.g. short)."""
     cols = [str(c) for c in df.columns]
     idx_name = df.index.name if df.index.name is not None else ""
     show_index = not isinstance(df.index, pd.RangeIndex)
@@ -227,7 +373,9 @@ def to_markdown(df: pd.DataFrame, floatfmt: str = ".2f") -> str:
         if v is pd.NA:
             return ""
         if isinstance(v, (float, np.floating)):
-            return "" if np.isnan(v) else format(float(v), floatfmt)
+            if np.isnan(v):
+                return ""
+            return floatfmt(float(v)) if callable(floatfmt) else format(float(v), floatfmt)
         return _cell(str(v))
 
     header = [_cell(h) for h in header]
@@ -243,7 +391,8 @@ def _cell(text: str) -> str:
     return text.replace("\\|", "|").replace("|", "\\|").replace("\r", " ").replace("\n", " ")
 
 
-def write_table(df: pd.DataFrame, output_dir: str | Path, name: str, floatfmt: str = ".2f") -> tuple[Path, Path]:
+def write_table(df: pd.DataFrame, output_dir: str | Path, name: str, floatfmt: str | Callable[[float], str] = ".2f"
+                ) -> tuple[Path, Path]:
     """Write <output_dir>/<name>.csv and .md atomically; returns both paths."""
     out = Path(output_dir)
     csv_path = atomic_write_text(out / f"{name}.csv", df.to_csv(index=not isinstance(df.index, pd.RangeIndex)))
