@@ -80,6 +80,24 @@ def test_evaluations_record_their_machine_outside_the_key(tmp_path) -> None:
     assert json.loads((runner.run_dir(row) / "evaluations.json").read_text())["val_unseen"]["machine"] == "another machine"
 
 
+def test_an_evaluation_of_other_recorded_inputs_is_kept_and_only_remade_on_request(tmp_path, monkeypatch) -> None:
+    runner, row = _oracle_runner(tmp_path)
+    first = runner.evaluate(row, "val_unseen")
+    path = runner.run_dir(row) / "evaluations.json"
+    index = json.loads(path.read_text())
+    index["val_unseen"]["predictor_weights"] = "recorded-export"
+    path.write_text(json.dumps(index))
+    monkeypatch.setattr(type(runner), "_local_inputs", lambda self, r: {"predictor_weights": "this-machine"})
+    assert runner.evaluate(row, "val_unseen") == first  # the result of record is used; the difference is noted
+    assert runner.input_changes == {("oracle:graph", "val_unseen"): {"predictor_weights": ("recorded-export", "this-machine")}}
+    runner.evaluate_changed_inputs = True
+    runner.evaluate(row, "val_unseen")
+    after = json.loads(path.read_text())
+    (new,) = [k for k in after if k.startswith("val_unseen-inputs-")]
+    assert after["val_unseen"] == index["val_unseen"] and after[new]["key"] == index["val_unseen"]["key"]  # not overwritten
+    assert (runner.run_dir(row) / f"stats_ep_ckpt_{new}.json").exists()
+
+
 def test_timings_record_their_machine_and_are_reused_while_the_key_matches(tmp_path) -> None:
     runner, row = _oracle_runner(tmp_path)
     first = runner.time_episodes(row, "val_unseen", 2)

@@ -121,8 +121,13 @@ class AgentRunner:
     """Trains and evaluates rows of one profile (worlds per dataset and observation source built lazily)."""
 
     def __init__(self, profile: Profile, results_dir: str | Path, seed: int = 0, progress: bool = True,
-                 world_factory: Callable[..., Any] | None = None):
+                 world_factory: Callable[..., Any] | None = None, evaluate_changed_inputs: bool = False):
+        """evaluate_changed_inputs: an evaluation whose recorded checkpoint or predictor export differs from this
+        machine's is made again with this machine's, as a new entry `<split>-inputs-<digest>` (default: the recorded
+        one, the result of record, is used and the difference noted in `input_changes`)."""
         self.profile, self.results_dir, self.seed, self.progress = profile, Path(results_dir), int(seed), progress
+        self.evaluate_changed_inputs = bool(evaluate_changed_inputs)
+        self.input_changes: dict[tuple[str, str], dict[str, tuple[Any, str]]] = {}  # (row, entry) -> {input: (recorded, here)}
         self.cache_dir = self.results_dir / "cache"
         self.runs_dir = self.results_dir / "runs"
         self._worlds: dict[tuple[str, str, bool | None], Any] = {}
@@ -217,14 +222,17 @@ class AgentRunner:
             out["predictor_weights"] = predictor_weights_digest(self.world(row.dataset).predictor())
         return out
 
-    def _entry_name(self, index: Mapping[str, Any], name: str, key: str, local: Mapping[str, str]) -> str:
-        """The evaluations.json entry of an evaluation: `name`, unless that entry holds one of the same key made with
-        another checkpoint or predictor export than this machine's (then `name@<digest of local inputs>`: a new entry,
-        the recorded one is never overwritten)."""
+    def _entry_name(self, row: Row, index: Mapping[str, Any], name: str, key: str, local: Mapping[str, str]) -> str:
+        """The evaluations.json entry of an evaluation: `name`. When that entry (same key) recorded another checkpoint or
+        predictor export than this machine's, the difference is noted in `input_changes`, and with
+        evaluate_changed_inputs the evaluation is `name-inputs-<digest of this machine's inputs>`, a new entry: the recorded
+        one is never overwritten."""
         entry = index.get(name, {})
-        if entry.get("key") != key or all(entry.get(k) == v for k, v in local.items()):
+        changed = {k: (entry.get(k), v) for k, v in local.items() if entry.get("key") == key and entry.get(k) != v}
+        if not changed:
             return name
-        return f"{name}@{result_files.spec_digest(dict(local))[:8]}"
+        self.input_changes[(row.row, name)] = changed
+        return f"{name}-inputs-{result_files.spec_digest(dict(local))[:8]}" if self.evaluate_changed_inputs else name
 
     def actor(self, row: Row, out: Path, world: Any) -> tuple[Any, Any, str, str, Any]:
         """What runs a row's episodes in a World: (action space capped as in training, trained policy or None, agent
@@ -256,7 +264,7 @@ class AgentRunner:
         index_path = out / "evaluations.json"
         index = read_json(index_path) if index_path.exists() else {}
         local = self._local_inputs(row)
-        name = self._entry_name(index, row.split_name(split, obs, self.profile.training.observations), key, local)
+        name = self._entry_name(row, index, row.split_name(split, obs, self.profile.training.observations), key, local)
         extra = extra_stats_path(out, name)
         if index.get(name, {}).get("key") == key and result_files.result_paths(out, name)["stats_ep"].exists() \
                 and (extra.exists() or not extras):

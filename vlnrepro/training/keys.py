@@ -18,7 +18,8 @@ the profile *by value* (not its name) with the behaviour versions of the code th
 The source digest of the trainer's import closure (`code`) stays in spec.json as provenance only. An evaluation's key
 (evaluation_key) adds EVALUATION_BEHAVIOUR, the run's key, the split, the episodes file's content digest and the
 observation settings; the checkpoint's tensors and the predictor export it used are recorded beside it
-(`checkpoint`, `predictor_weights`) and compared wherever those files exist (vlnrepro.experiments.agent_tables).
+(`checkpoint`, `predictor_weights`) and compared wherever those files exist (vlnrepro.experiments.agent_tables: a
+recorded evaluation stays the result of record; one under other inputs is a new entry, made on request).
 Bump a version whenever its code changes numbers (the golden tests, tests/golden/, fail until you do).
 """
 
