@@ -1,4 +1,4 @@
-"""Command line: `python -m vlnrepro reproduce ...` (notebooks), `train ...` (agents), `evaluate ...` (episode rollouts),
+"""Command line, every verb's arguments in one place: `python -m vlnrepro reproduce ...` (notebooks), `train ...` (agents), `evaluate ...` (episode rollouts),
 `export-benchmark ...` (the benchmark as Habitat / VLN-CE files), `export-predictor` (only the agents' predictor
 of notebook 03; `--pin`: also as a committed artifact), `build-lattices` (prebuild the houses' feature lattices in worker
 processes), `compare A B` (paired bootstrap of two per-episode result files), `pin-depth-encoder`, `compact-checkpoint`
@@ -424,6 +424,55 @@ def _build_lattices(args: argparse.Namespace) -> int:
     return rc
 
 
+def _add_train(sub: argparse._SubParsersAction) -> None:
+    """`train` arguments."""
+    from vlnrepro.training.cli import ACTIVATION_MEMORY_GIB
+
+    tr = sub.add_parser("train", help="train an agent by imitation learning (resumable; docs/experiments.md §4)")
+    tr.add_argument("--profile", default="smoke", choices=PROFILES)
+    tr.add_argument("--dataset", default="r2r", choices=["r2r", "rxr"])
+    tr.add_argument("--agent", required=True, choices=["cma", "vlnbert"])
+    tr.add_argument("--actions", required=True, help="action space (docs/experiments.md §1)")
+    tr.add_argument("--variant", default="", choices=["", "no-language", "sliding"],
+                    help="no-language: instruction-blind; sliding: the RxR agent with sliding on (Table A2)")
+    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--epochs", type=int, default=None,
+                    help="override the profile's epochs; another number than the profile's trains into <run_id>-e<N>/, "
+                         "outside the grid, so the grid's run of the profile's spec is left alone")
+    tr.add_argument("--checkpoint-minutes", type=float, default=5.0, metavar="M",
+                    help="write last.pt inside an epoch every M minutes (default 5; 0: only after each epoch); a run killed "
+                         "anywhere resumes from it bit for bit")
+    tr.add_argument("--offload-activations", default=None, metavar="DIR",
+                    help="keep large activations saved for backward in files under DIR instead of memory (the same numbers, "
+                         "bit for bit; for long unrolls that do not fit: vlnrepro.training.offload)")
+    tr.add_argument("--activation-memory", type=float, default=None, metavar="GIB",
+                    help=f"with --offload-activations: activations up to this many GiB per process stay in memory (default {ACTIVATION_MEMORY_GIB:g})")
+
+
+def _add_inference(sub: argparse._SubParsersAction) -> None:
+    """`inference` arguments."""
+    inf = sub.add_parser("inference", help="a trained run's trajectories on a split, in VLN-CE's leaderboard formats")
+    inf.add_argument("--profile", default="smoke", choices=PROFILES)
+    inf.add_argument("--run", required=True, metavar="RUN_ID")
+    inf.add_argument("--split", default="test")
+    inf.add_argument("--format", default="r2r", choices=["r2r", "rxr"],
+                     help="r2r: {episode_id: [{position, heading, stop}]} JSON; rxr: JSON lines {instruction_id, path}")
+    inf.add_argument("--out", required=True, type=Path)
+
+
+def _add_build_lattices(sub: argparse._SubParsersAction) -> None:
+    """`build-lattices` arguments."""
+    from vlnrepro.training.world import SPLITS
+
+    bl = sub.add_parser("build-lattices", help="prebuild the feature lattices of the houses of some splits (what train / evaluate "
+                                               "would build on first use), one share of the houses per worker process")
+    bl.add_argument("--profile", default="smoke", choices=PROFILES)
+    bl.add_argument("--dataset", default="r2r", choices=["r2r", "rxr"])
+    bl.add_argument("--splits", nargs="+", default=list(SPLITS), choices=list(SPLITS))
+    bl.add_argument("--workers", type=int, default=2, help="processes, each with one torch / BLAS thread (default 2)")
+    bl.add_argument("--cache-dir", type=Path, default=None, help="default: results/<profile>/cache")
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the process exit code."""
     parser = argparse.ArgumentParser(prog="vlnrepro")
@@ -436,11 +485,9 @@ def main(argv: list[str] | None = None) -> int:
     _add_runs(sub)
     _add_migrate_runs(sub)
     _add_artifacts(sub)
-    from vlnrepro.training.cli import add_build_lattices, add_inference, add_train
-
-    add_train(sub)
-    add_inference(sub)
-    add_build_lattices(sub)
+    _add_train(sub)
+    _add_inference(sub)
+    _add_build_lattices(sub)
     args = parser.parse_args(argv)
     return {"reproduce": _reproduce, "evaluate": _evaluate, "train": _train, "inference": _inference,
             "export-benchmark": _export_benchmark, "compare": _compare,

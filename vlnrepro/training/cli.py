@@ -1,4 +1,5 @@
-"""The `train`, benchmark `evaluate`, `inference` and `build-lattices` commands (VLN-CE's run.py --run-type train|eval|inference)."""
+"""The `train`, benchmark `evaluate`, `inference` and `build-lattices` commands (VLN-CE's run.py --run-type train|eval|inference);
+their arguments are defined with every other verb's in vlnrepro/__main__.py."""
 
 from __future__ import annotations
 
@@ -8,10 +9,10 @@ from pathlib import Path
 from typing import Any
 
 from vlnrepro.agents.action_spaces import action_space, capped
-from vlnrepro.config import PROFILES, load_profile
+from vlnrepro.config import load_profile
 from vlnrepro.training import result_files
 from vlnrepro.training.provenance import predictor_digest, record_training
-from vlnrepro.training.world import SPLITS, World
+from vlnrepro.training.world import World
 
 
 ACTIVATION_MEMORY_GIB = 4.0  # train --offload-activations: activations held in memory per process before files
@@ -25,29 +26,6 @@ def runs_root(profile: str) -> Path:
 def cache_dir(profile: str) -> Path:
     """A profile's cache folder (as the notebooks use it)."""
     return Path("results") / profile / "cache"
-
-
-def add_train(sub: argparse._SubParsersAction) -> None:
-    """`train` arguments."""
-    tr = sub.add_parser("train", help="train an agent by imitation learning (resumable; docs/experiments.md §4)")
-    tr.add_argument("--profile", default="smoke", choices=PROFILES)
-    tr.add_argument("--dataset", default="r2r", choices=["r2r", "rxr"])
-    tr.add_argument("--agent", required=True, choices=["cma", "vlnbert"])
-    tr.add_argument("--actions", required=True, help="action space (docs/experiments.md §1)")
-    tr.add_argument("--variant", default="", choices=["", "no-language", "sliding"],
-                    help="no-language: instruction-blind; sliding: the RxR agent with sliding on (Table A2)")
-    tr.add_argument("--seed", type=int, default=0)
-    tr.add_argument("--epochs", type=int, default=None,
-                    help="override the profile's epochs; another number than the profile's trains into <run_id>-e<N>/, "
-                         "outside the grid, so the grid's run of the profile's spec is left alone")
-    tr.add_argument("--checkpoint-minutes", type=float, default=5.0, metavar="M",
-                    help="write last.pt inside an epoch every M minutes (default 5; 0: only after each epoch); a run killed "
-                         "anywhere resumes from it bit for bit")
-    tr.add_argument("--offload-activations", default=None, metavar="DIR",
-                    help="keep large activations saved for backward in files under DIR instead of memory (the same numbers, "
-                         "bit for bit; for long unrolls that do not fit: vlnrepro.training.offload)")
-    tr.add_argument("--activation-memory", type=float, default=None, metavar="GIB",
-                    help=f"with --offload-activations: activations up to this many GiB per process stay in memory (default {ACTIVATION_MEMORY_GIB:g})")
 
 
 def train_command(args: argparse.Namespace) -> dict[str, Any]:
@@ -254,17 +232,6 @@ def evaluate_episode_file(args: argparse.Namespace) -> dict[str, Path]:
     return paths
 
 
-def add_inference(sub: argparse._SubParsersAction) -> None:
-    """`inference` arguments."""
-    inf = sub.add_parser("inference", help="a trained run's trajectories on a split, in VLN-CE's leaderboard formats")
-    inf.add_argument("--profile", default="smoke", choices=PROFILES)
-    inf.add_argument("--run", required=True, metavar="RUN_ID")
-    inf.add_argument("--split", default="test")
-    inf.add_argument("--format", default="r2r", choices=["r2r", "rxr"],
-                     help="r2r: {episode_id: [{position, heading, stop}]} JSON; rxr: JSON lines {instruction_id, path}")
-    inf.add_argument("--out", required=True, type=Path)
-
-
 def inference_command(args: argparse.Namespace) -> Path:
     """Greedy trajectories of a trained run on a split, written in the chosen format (atomically)."""
     from vlnrepro.io_utils import atomic_write_text
@@ -282,17 +249,6 @@ def inference_command(args: argparse.Namespace) -> Path:
     # RxR-CE: instruction_id = the episode's (our episodes: its id)
     ids = {t.episode.episode_id: t.episode.instruction_extra.get("instruction_id", t.episode.episode_id) for t in tasks}
     return atomic_write_text(args.out, result_files.leaderboard_text(predictions, args.format, ids))
-
-
-def add_build_lattices(sub: argparse._SubParsersAction) -> None:
-    """`build-lattices` arguments."""
-    bl = sub.add_parser("build-lattices", help="prebuild the feature lattices of the houses of some splits (what train / evaluate "
-                                               "would build on first use), one share of the houses per worker process")
-    bl.add_argument("--profile", default="smoke", choices=PROFILES)
-    bl.add_argument("--dataset", default="r2r", choices=["r2r", "rxr"])
-    bl.add_argument("--splits", nargs="+", default=list(SPLITS), choices=list(SPLITS))
-    bl.add_argument("--workers", type=int, default=2, help="processes, each with one torch / BLAS thread (default 2)")
-    bl.add_argument("--cache-dir", type=Path, default=None, help="default: results/<profile>/cache")
 
 
 def lattice_scenes(world: World, splits: list[str] | tuple[str, ...]) -> list[str]:
