@@ -2,10 +2,11 @@
 
 import json
 
-import nbformat
 import pytest
 
 from vlnrepro.experiments import regenerate
+
+from test_regenerate import _notebook  # the parameters cell reproduce fills in, then one code cell
 
 BODY = """import sys, time, warnings
 from concurrent.futures import ProcessPoolExecutor
@@ -27,21 +28,10 @@ time.sleep(0.3)  # sent as two stream messages
 print("done")"""
 
 
-def _notebook(path) -> None:
-    """The parameters cell reproduce fills in, then a cell with tqdm loops (widget and text bars, in a spawned worker too),
-    a warning and a line on stderr."""
-    nb = nbformat.v4.new_notebook()
-    params = nbformat.v4.new_code_cell('profile = "smoke"\ndata_root = "../shared/data"\noutput_dir = "x"\nseed = 0')
-    params.metadata["tags"] = ["parameters"]
-    nb.cells = [params, nbformat.v4.new_code_cell(BODY)]
-    nb.metadata["kernelspec"] = {"name": "vlnrepro", "display_name": "vlnrepro", "language": "python"}
-    nbformat.write(nb, str(path))
-
-
 @pytest.mark.slow
 def test_progress_bars_go_to_the_terminal_not_into_the_executed_copy(tmp_path, capfd):
     source = tmp_path / "tqdm_loop.ipynb"
-    _notebook(source)
+    _notebook(source, BODY)  # a cell with tqdm loops (widget and text bars, a spawned worker), a warning, a stderr line
     regenerate.run_notebook(source, tmp_path / "out", "smoke", "../shared/data", 0, 120)  # the path reproduce takes
     executed = json.loads((tmp_path / "out" / "notebooks" / source.name).read_text())
     outputs = [o for c in executed["cells"] for o in c.get("outputs", [])]

@@ -46,9 +46,8 @@ def sidecar_path(path: str | os.PathLike) -> Path:
 
 
 def tensors_sha256(tensors: Mapping[str, Any]) -> str:
-    """sha256 over a state dict's tensors sorted by name: name, dtype, shape and bytes (not the file).
-
-    Its first 16 hex equal training.keys.tensors_digest of the same tensors."""
+    """sha256 over a state dict's tensors sorted by name: name, dtype, shape and bytes (not the file; its first 16 hex
+    are training.keys.tensors_digest)."""
     h = hashlib.sha256()
     for name, tensor in sorted(tensors.items()):
         if not isinstance(tensor, torch.Tensor):

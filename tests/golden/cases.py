@@ -23,6 +23,7 @@ from vlnrepro.agents.networks import PolicyConfig
 from vlnrepro.environment import RXR_AGENT, Env
 from vlnrepro.training import trainer
 from vlnrepro.training.engine import BatchConfig, run_batch
+from vlnrepro.training.keys import tensors_digest
 
 from tiny_world import DEPTH, RGB, VOCAB, TinyWorld
 
@@ -76,18 +77,6 @@ def one_batch(world: Any, s: trainer.RunSpec) -> dict[str, Any]:
                                np.random.default_rng([s.seed, 7, 1]), policy, None)
     return {"loss": float(loss.detach()), "episodes": {str(o.episode_id): {"stats": o.stats, "trajectory": _trajectory(o.trajectory)}
                                                       for o in outcomes}}
-
-
-def tensors_digest(state: dict[str, Any]) -> str:
-    """First 16 hex of a sha256 over the tensors' names, dtypes, shapes and bytes (as vlnrepro.training.keys)."""
-    import hashlib
-
-    h = hashlib.sha256()
-    for name, t in sorted(state.items()):
-        t = t.detach().cpu().contiguous()
-        h.update(f"{name}|{t.dtype}|{tuple(t.shape)}".encode())
-        h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes() if t.numel() else b"")
-    return h.hexdigest()[:16]
 
 
 def _tensors(run_dir: Path) -> dict[str, Any]:

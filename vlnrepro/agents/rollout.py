@@ -7,8 +7,8 @@ the start included, `stop` True on the last entry when the policy called STOP. T
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Any, Callable, Hashable, Protocol
+from dataclasses import dataclass
+from typing import Any, Callable, Hashable
 
 import networkx as nx
 import numpy as np
@@ -51,23 +51,9 @@ def trajectory_entry(position: np.ndarray, heading: float, stop: bool = False) -
     return {"position": [float(v) for v in position], "heading": float(heading), "stop": bool(stop)}
 
 
-class EpisodeTally(Protocol):
-    """What an episode in flight has done so far (the engine's Live, the walkthrough's, run_episode's Tally)."""
-
-    trajectory: list[dict[str, Any]]
-    node: Hashable | None
-    done: bool
-    stopped: bool
-    decisions: int
-    actions: int
-    collisions: int
-    escapes: int
-    prev: Any
-
-
 @dataclass
 class Tally:
-    """An EpisodeTally of its own (run_episode)."""
+    """What an episode in flight has done so far (run_episode's; the engine's Live extends it)."""
 
     trajectory: list[dict[str, Any]]
     node: Hashable | None = None
@@ -77,10 +63,10 @@ class Tally:
     actions: int = 0
     collisions: int = 0
     escapes: int = 0
-    prev: Any = field(default=None)
+    prev: Any = None  # previous choice's candidate features (select) or low-level action id + 1
 
 
-def record_decision(tally: EpisodeTally, space: ActionSpace, res: ExecutionResult, prev: Any) -> None:
+def record_decision(tally: Tally, space: ActionSpace, res: ExecutionResult, prev: Any) -> None:
     """Add an executed decision to an episode: counters (a STOP is an action; a blocked step without sub-steps is a
     collision), node, sub-steps, previous action, and the end (STOP, or the space's decision limit). The one place
     this bookkeeping lives."""

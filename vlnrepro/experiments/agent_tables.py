@@ -128,6 +128,7 @@ class AgentRunner:
         self.profile, self.results_dir, self.seed, self.progress = profile, Path(results_dir), int(seed), progress
         self.evaluate_changed_inputs = bool(evaluate_changed_inputs)
         self.input_changes: dict[tuple[str, str], dict[str, tuple[Any, str]]] = {}  # (row, entry) -> {input: (recorded, here)}
+        self._predictor_digests: dict[str, str] = {}  # dataset -> digest of its World's predictor
         self.cache_dir = self.results_dir / "cache"
         self.runs_dir = self.results_dir / "runs"
         self._worlds: dict[tuple[str, str, bool | None], Any] = {}
@@ -219,7 +220,9 @@ class AgentRunner:
 
             out["checkpoint"] = keys.tensors_digest(load_checkpoint(best)["model"])
         if self._needs_predictor(row) and self._factory is None and exported_predictor_exists(self.cache_dir, self.profile):
-            out["predictor_weights"] = predictor_weights_digest(self.world(row.dataset).predictor())
+            if row.dataset not in self._predictor_digests:  # one digest of the loaded weights per World, not per row
+                self._predictor_digests[row.dataset] = predictor_weights_digest(self.world(row.dataset).predictor())
+            out["predictor_weights"] = self._predictor_digests[row.dataset]
         return out
 
     def _entry_name(self, row: Row, index: Mapping[str, Any], name: str, key: str, local: Mapping[str, str]) -> str:

@@ -387,19 +387,3 @@ def tableA2_vs_paper(table: pd.DataFrame, paper: pd.DataFrame) -> pd.DataFrame:
     metrics = [c for c in paper.columns if c != "agent" and c in table.columns]
     merged = table[table["group"] != "control"][["agent"] + metrics].merge(paper[["agent"] + metrics], on="agent", suffixes=("", "_paper"))
     return merged[["agent"] + [c for m in metrics for c in (m, f"{m}_paper")]]
-
-
-def plot_methods(ax: Any, table: pd.DataFrame, prefix: str, title: str) -> None:
-    """Grouped SR / SPL bars per method of a comparison table (paper-only lines included, hatched)."""
-    x = np.arange(len(table))
-    for i, metric in enumerate(("SR", "SPL")):
-        col = f"{prefix}_{metric}"
-        vals = pd.to_numeric(table[col], errors="coerce") if col in table else pd.Series(np.nan, index=table.index)
-        bars = ax.bar(x + (i - 0.5) * 0.4, vals, 0.4, label=metric)
-        for b, g in zip(bars, table["group"]):
-            if g == PAPER_ONLY:
-                b.set_hatch("//")
-    ax.set_xticks(x, [f"{m}\n({g})" for m, g in zip(table["method"], table["group"])], fontsize=6)
-    ax.set_ylabel("%")
-    ax.set_title(title)
-    ax.legend()

@@ -156,17 +156,3 @@ def vs_paper(table: pd.DataFrame, paper: pd.DataFrame) -> pd.DataFrame:
     merged = ours[["row", "agent", "train_actions", "eval_actions"] + cols].merge(paper[["row"] + cols], on="row",
                                                                                    suffixes=("", "_paper"))
     return merged[["row", "agent", "train_actions", "eval_actions"] + [c for m in cols for c in (m, f"{m}_paper")]]
-
-
-def plot_rows(ax: Any, table: pd.DataFrame, prefix: str = "unseen") -> None:
-    """Grouped bars of SR and SPL per row (paper rows, then controls) of one split prefix."""
-    import numpy as np
-
-    labels = [f"{r.row}\n{r.agent}\n{r.train_actions}" + (f"\n{r.variant}" if r.variant else "") for r in table.itertuples()]
-    x = np.arange(len(table))
-    for i, metric in enumerate(("SR", "SPL")):
-        ax.bar(x + (i - 0.5) * 0.4, table[f"{prefix}_{metric}"], 0.4, label=metric)
-    ax.set_xticks(x, labels, fontsize=6)
-    ax.set_ylabel("%")
-    ax.set_title(f"Table 4 rows, val_{prefix}")
-    ax.legend()

@@ -13,8 +13,8 @@ trajectory is the predictions-file list (docs/experiments.md §5). Metrics come 
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Any, Callable, Hashable, Sequence
+from dataclasses import dataclass
+from typing import Any, Callable, Sequence
 
 import numpy as np
 import torch
@@ -26,7 +26,7 @@ from vlnrepro.agents.execution import ExecutionResult, execute
 from vlnrepro.agents.networks import Policy, candidate_to_logit_index, logit_to_candidate_index, pad_candidates
 from vlnrepro.agents.oracles import Oracle, snapped_geodesic
 from vlnrepro.agents.random_policy import random_action
-from vlnrepro.agents.rollout import record_decision, trajectory_entry
+from vlnrepro.agents.rollout import Tally, record_decision, trajectory_entry
 from vlnrepro.agents.types import LOWLEVEL, N_VIEWS, SELECT, Candidates, Observation
 from vlnrepro.data.episodes import episode_record
 from vlnrepro.environment import Env
@@ -35,23 +35,14 @@ from vlnrepro.training.world import EpisodeTask
 CONTROL_AGENTS = ("oracle", "random")
 
 
-@dataclass
-class Live:
-    """One episode in flight."""
+@dataclass(kw_only=True)
+class Live(Tally):
+    """One episode in flight: its Tally (trajectory, node, counters, previous choice) and what runs it."""
 
     task: EpisodeTask
     env: Env
     oracle: Oracle
     graph: Any
-    node: Hashable | None
-    trajectory: list[dict[str, Any]] = field(default_factory=list)
-    done: bool = False
-    stopped: bool = False
-    decisions: int = 0
-    actions: int = 0
-    collisions: int = 0
-    escapes: int = 0
-    prev: Any = None  # previous choice's candidate features (select) or low-level action id + 1
 
 
 @dataclass(frozen=True)
@@ -69,7 +60,7 @@ def start(task: EpisodeTask, env: Env, space: ActionSpace, graph: Any, dataset: 
     s = env.state
     node = nearest_node(graph, s.position, env.navmesh) if space.needs_graph else None
     oracle = Oracle(space, env, task.goal, graph=graph, reference_path=task.reference, dataset=dataset)
-    return Live(task, env, oracle, graph, node, [trajectory_entry(s.position, s.heading)])
+    return Live([trajectory_entry(s.position, s.heading)], node, task=task, env=env, oracle=oracle, graph=graph)
 
 
 def episode_stats(live: Live) -> dict[str, Any]:

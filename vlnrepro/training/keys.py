@@ -84,16 +84,7 @@ def evaluation_key(doc: Mapping[str, Any]) -> str:
 
 
 def tensors_digest(state: Mapping[str, Any]) -> str:
-    """First 16 hex of a sha256 over a state dict's tensors (sorted by name; values and dtypes, not the file)."""
-    import hashlib
+    """First 16 hex of artifacts.tensors_sha256 (a state dict's tensors by name, dtype, shape and bytes; not the file)."""
+    from vlnrepro.artifacts import tensors_sha256
 
-    import torch
-
-    h = hashlib.sha256()
-    for name, tensor in sorted(state.items()):
-        if not isinstance(tensor, torch.Tensor):
-            continue
-        t = tensor.detach().cpu().contiguous()
-        h.update(f"{name}|{t.dtype}|{tuple(t.shape)}".encode())
-        h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes() if t.numel() else b"")
-    return h.hexdigest()[:16]
+    return tensors_sha256(state)[:16]
